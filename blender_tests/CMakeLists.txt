@@ -1,0 +1,10 @@
+find_program(BLENDER_EXECUTABLE blender)
+file(GLOB BLENDER_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.py)
+foreach(test_script ${BLENDER_TESTS})
+  get_filename_component(name ${test_script} NAME_WE)
+  add_test(NAME blender_${name}
+    COMMAND ${BLENDER_EXECUTABLE} -b --factory-startup --python-exit-code 1 -P ${test_script}
+    WORKING_DIRECTORY ${MODDM_SOURCE_DIR})
+  set_tests_properties(blender_${name} PROPERTIES LABELS blender
+    ENVIRONMENT "MODDM_BUILD_DIR=${CMAKE_BINARY_DIR};MODDM_SOURCE_DIR=${MODDM_SOURCE_DIR}")
+endforeach()

@@ -1,0 +1,41 @@
+// Sub-commands of the `moddm` tool register themselves here, one file per command.
+#pragma once
+#include <functional>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace moddm::cli {
+
+struct Command {
+  std::string summary;
+  std::function<int(const std::vector<std::string>& args)> run;
+};
+
+std::map<std::string, Command>& commands();
+
+struct RegisterCommand {
+  RegisterCommand(const std::string& name, std::string summary, std::function<int(const std::vector<std::string>&)> run) {
+    commands()[name] = Command{std::move(summary), std::move(run)};
+  }
+};
+
+// Minimal flag parsing shared by all commands: positional arguments and --flag value / --switch.
+class Args {
+ public:
+  Args(const std::vector<std::string>& args, const std::vector<std::string>& switches = {});
+  const std::vector<std::string>& positional() const { return positional_; }
+  bool has(const std::string& flag) const;
+  std::string get(const std::string& flag, const std::string& fallback) const;
+  std::string require(const std::string& flag) const;
+  int get_int(const std::string& flag, int fallback) const;
+  double get_double(const std::string& flag, double fallback) const;
+  // Throws if any flag other than `known` was given, naming it.
+  void allow_only(const std::vector<std::string>& known) const;
+
+ private:
+  std::vector<std::string> positional_;
+  std::map<std::string, std::string> flags_;
+};
+
+}  // namespace moddm::cli

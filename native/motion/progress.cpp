@@ -1,0 +1,67 @@
+#include "motion/progress.h"
+
+#include <cstdio>
+#include <unistd.h>
+
+namespace moddm {
+
+void report_progress(const ProgressFn& progress, int64_t done, int64_t total, const std::string& status) {
+  if (progress && !progress(done, total, status)) throw Cancelled();
+}
+
+std::string format_duration(double seconds) {
+  if (!(seconds >= 0) || seconds > 1e7) return "--:--";
+  long s = static_cast<long>(seconds + 0.5);
+  char buf[32];
+  if (s >= 3600) std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", s / 3600, (s / 60) % 60, s % 60);
+  else std::snprintf(buf, sizeof buf, "%ld:%02ld", s / 60, s % 60);
+  return buf;
+}
+
+ProgressBar::ProgressBar(std::string label, int64_t total)
+    : label_(std::move(label)), total_(total), tty_(isatty(fileno(stderr))),
+      start_(std::chrono::steady_clock::now()), last_draw_(start_ - std::chrono::seconds(1)) {}
+
+void ProgressBar::update(int64_t done, const std::string& status) {
+  auto now = std::chrono::steady_clock::now();
+  if (now - last_draw_ < std::chrono::milliseconds(100)) return;
+  last_draw_ = now;
+  draw(done, status, false);
+}
+
+void ProgressBar::finish(const std::string& status) { draw(total_, status, true); }
+
+ProgressFn ProgressBar::callback() {
+  return [this](int64_t done, int64_t total, const std::string& status) {
+    total_ = total;
+    update(done, status);
+    return true;
+  };
+}
+
+void ProgressBar::draw(int64_t done, const std::string& status, bool final) {
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  const double fraction = total_ > 0 ? static_cast<double>(done) / static_cast<double>(total_) : 0.0;
+  const double rate = elapsed > 0 ? done / elapsed : 0.0;
+  const double eta = rate > 0 ? (total_ - done) / rate : -1.0;
+  const int width = 30;
+  const int filled = static_cast<int>(fraction * width + 0.5);
+  std::string bar(filled, '#');
+  bar.append(width - filled, '.');
+  char line[512];
+  std::snprintf(line, sizeof line, "%s [%s] %lld/%lld %.1f it/s %s %s %s", label_.c_str(), bar.c_str(),
+                static_cast<long long>(done), static_cast<long long>(total_), rate,
+                final ? "took" : "ETA", format_duration(final ? elapsed : eta).c_str(), status.c_str());
+  if (tty_) {
+    std::fprintf(stderr, "\r%s\033[K%s", line, final ? "\n" : "");
+  } else {
+    // Logs get a line per 10 % so that nohup output stays readable.
+    const int percent = static_cast<int>(fraction * 10);
+    if (!final && percent == last_percent_logged_) return;
+    last_percent_logged_ = percent;
+    std::fprintf(stderr, "%s\n", line);
+  }
+  std::fflush(stderr);
+}
+
+}  // namespace moddm
