@@ -8,6 +8,11 @@
 
 namespace moddm {
 
+// Joint positions: one row per frame, 22 joints x (x, y, z) = 66 columns, metres, Y up.
+using Joints = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+// HumanML3D features: one row per frame, 263 columns (see FeatureLayout).
+using Features = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
 constexpr int kNumJoints = 22;
 constexpr int kFeatureDim = 263;
 constexpr int kFps = 20;
