@@ -229,17 +229,23 @@ std::vector<uint32_t> WordNetLexicon::ranked_senses(const std::string& lemma, Pa
   return motion;
 }
 
-std::vector<std::string> WordNetLexicon::synonyms(const std::string& lemma, PartOfSpeech pos) const {
+std::vector<std::vector<std::string>> WordNetLexicon::synonym_sets(const std::string& lemma,
+                                                                  PartOfSpeech pos) const {
   std::lock_guard<std::mutex> lock(cache_mutex_);
   const std::string self = display_of(key_of(lemma));
-  std::vector<std::string> out;
-  for (uint32_t offset : ranked_senses(lemma, pos))
+  std::vector<std::vector<std::string>> out;
+  for (uint32_t offset : ranked_senses(lemma, pos)) {
+    std::vector<std::string> words;
     for (const std::string& w : synset(offset, pos).words)
-      if (w != self && std::find(out.begin(), out.end(), w) == out.end()) out.push_back(w);
+      if (w != self) words.push_back(w);
+    out.push_back(std::move(words));
+  }
   return out;
 }
 
-std::vector<std::string> WordNetLexicon::hypernyms(const std::string& lemma, PartOfSpeech pos, int depth) const {
+std::vector<std::vector<std::string>> WordNetLexicon::hypernym_sets(const std::string& lemma, PartOfSpeech pos,
+                                                                   int depth) const {
+  if (depth < 1) return {};
   std::lock_guard<std::mutex> lock(cache_mutex_);
   std::vector<uint32_t> level = ranked_senses(lemma, pos);
   for (int d = 0; d < depth && !level.empty(); ++d) {
@@ -249,12 +255,27 @@ std::vector<std::string> WordNetLexicon::hypernyms(const std::string& lemma, Par
         if (std::find(next.begin(), next.end(), h) == next.end()) next.push_back(h);
     level = std::move(next);
   }
+  std::vector<std::vector<std::string>> out;
+  for (uint32_t offset : level) out.push_back(synset(offset, pos).words);
+  return out;
+}
+
+namespace {
+std::vector<std::string> flatten_unique(const std::vector<std::vector<std::string>>& sets) {
   std::vector<std::string> out;
-  if (depth < 1) return out;
-  for (uint32_t offset : level)
-    for (const std::string& w : synset(offset, pos).words)
+  for (const auto& set : sets)
+    for (const std::string& w : set)
       if (std::find(out.begin(), out.end(), w) == out.end()) out.push_back(w);
   return out;
+}
+}  // namespace
+
+std::vector<std::string> WordNetLexicon::synonyms(const std::string& lemma, PartOfSpeech pos) const {
+  return flatten_unique(synonym_sets(lemma, pos));
+}
+
+std::vector<std::string> WordNetLexicon::hypernyms(const std::string& lemma, PartOfSpeech pos, int depth) const {
+  return flatten_unique(hypernym_sets(lemma, pos, depth));
 }
 
 }  // namespace moddm

@@ -45,10 +45,14 @@ class WordNetLexicon {
   // contact verbs; body-part and act nouns), then by WordNet's frequency order; the lemma itself excluded,
   // multi-word entries with spaces ("ramble on").
   std::vector<std::string> synonyms(const std::string& lemma, PartOfSpeech pos) const;
+  // The same words grouped by sense, one list per synset (a synset holding only the lemma gives an empty list).
+  std::vector<std::vector<std::string>> synonym_sets(const std::string& lemma, PartOfSpeech pos) const;
 
   // Words of the synsets `depth` hypernym links above the senses of `lemma` (depth 1: direct hypernyms),
   // ordered like synonyms(). Nouns and verbs only: adjectives and adverbs have no hypernyms in WordNet.
   std::vector<std::string> hypernyms(const std::string& lemma, PartOfSpeech pos, int depth = 1) const;
+  // The same words grouped by hypernym synset, in the order of the senses they were reached from.
+  std::vector<std::vector<std::string>> hypernym_sets(const std::string& lemma, PartOfSpeech pos, int depth = 1) const;
 
  private:
   struct IndexEntry {

@@ -26,6 +26,10 @@ TEST(HumanML3DTokenLine, HandlesIrregularFormsDirectionsAndDropsNonWords) {
             "someone/PRON is/AUX walk/VERB slowly/ADV to/ADP the/DET chair/NOUN");
   EXPECT_EQ(humanml3d_token_line("a person raises both arms to wave", *wn),
             "a/DET person/NOUN raise/VERB both/DET arm/NOUN to/PART wave/VERB");
+  EXPECT_EQ(humanml3d_token_line("a person walks in a circle clockwise", *wn),
+            "a/DET person/NOUN walk/VERB in/ADP a/DET circle/NOUN clockwise/ADV");
+  EXPECT_EQ(humanml3d_token_line("a person waves their left hand", *wn),
+            "a/DET person/NOUN wave/VERB their/DET left/ADJ hand/NOUN");
   EXPECT_EQ(humanml3d_token_line("", *wn), "");
   EXPECT_EQ(humanml3d_token_line("?!", *wn), "");
 }

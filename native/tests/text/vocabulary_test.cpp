@@ -1,0 +1,140 @@
+#include "text/vocabulary.h"
+
+#include <gtest/gtest.h>
+
+#include "text/tokenizer.h"
+#include "wordnet_support.h"
+
+using namespace moddm;
+
+namespace {
+
+Vocabulary motion_vocabulary() {
+  return Vocabulary::build({"a person walks forward.", "a person walks in a circle.", "someone runs forward",
+                            "a man runs and jumps", "a person walk slowly", "a person walk and wave",
+                            "the man jumps up", "a person run in place", "a woman kicks with the left foot",
+                            "someone pushes something", "someone pushes a box", "a person push the door"},
+                           1);
+}
+
+const WordMapping* mapping_of(const Encoded& e, const std::string& word) {
+  for (const WordMapping& m : e.mappings)
+    if (m.word == word) return &m;
+  return nullptr;
+}
+
+}  // namespace
+
+TEST(Vocabulary, BuildsWithSpecialTokensCountsAndMinCount) {
+  const Vocabulary v = Vocabulary::build({"a person walks", "a person runs", "a man walks"}, 2);
+  EXPECT_EQ(v.word(Vocabulary::kPadId), "<pad>");
+  EXPECT_EQ(v.word(Vocabulary::kUnknownId), "<unk>");
+  EXPECT_EQ(v.word(Vocabulary::kStartId), "<sos>");
+  EXPECT_EQ(v.word(Vocabulary::kEndId), "<eos>");
+  EXPECT_EQ(v.size(), 4 + 3);  // a, person, walks
+  EXPECT_EQ(v.word(4), "a");   // most frequent first
+  EXPECT_EQ(v.count("a"), 3);
+  EXPECT_EQ(v.count("walks"), 2);
+  EXPECT_FALSE(v.contains("runs"));
+  EXPECT_EQ(v.id("runs"), -1);
+  EXPECT_THROW(v.word(99), std::out_of_range);
+  EXPECT_THROW(Vocabulary::build({"a"}, 0), std::invalid_argument);
+}
+
+TEST(Vocabulary, JsonRoundTrip) {
+  const Vocabulary v = motion_vocabulary();
+  const nlohmann::json j = nlohmann::json::parse(v.to_json().dump());
+  const Vocabulary back = Vocabulary::from_json(j);
+  ASSERT_EQ(back.size(), v.size());
+  for (int64_t i = 0; i < v.size(); ++i) {
+    EXPECT_EQ(back.word(i), v.word(i));
+    EXPECT_EQ(back.count(v.word(i)), v.count(v.word(i)));
+  }
+  EXPECT_EQ(back.min_count(), v.min_count());
+  EXPECT_EQ(back.encode("a person walks forward", nullptr).ids, v.encode("a person walks forward", nullptr).ids);
+}
+
+TEST(Vocabulary, RejectsMalformedJson) {
+  nlohmann::json j = motion_vocabulary().to_json();
+  nlohmann::json bad = j;
+  bad["counts"].erase(bad["counts"].begin());
+  EXPECT_THROW(Vocabulary::from_json(bad), std::runtime_error);
+  bad = j;
+  bad["words"][1] = "unk";
+  EXPECT_THROW(Vocabulary::from_json(bad), std::runtime_error);
+  bad = j;
+  bad["words"][5] = bad["words"][4];
+  EXPECT_THROW(Vocabulary::from_json(bad), std::runtime_error);
+  bad = j;
+  bad["version"] = 99;
+  EXPECT_THROW(Vocabulary::from_json(bad), std::runtime_error);
+  EXPECT_THROW(Vocabulary::from_json(nlohmann::json::array()), std::runtime_error);
+}
+
+TEST(Vocabulary, EncodeWithoutLexiconReportsEveryUnknownWord) {
+  const Vocabulary v = motion_vocabulary();
+  const Encoded e = v.encode("A person strolls, then moonwalks!", nullptr);
+  ASSERT_EQ(e.ids.size(), 7u);  // a person strolls , then moonwalks !
+  EXPECT_EQ(e.ids[0], v.id("a"));
+  EXPECT_EQ(e.ids[2], Vocabulary::kUnknownId);
+  std::vector<std::string> reported;
+  for (const WordMapping& m : e.mappings) {
+    EXPECT_EQ(m.how, "unknown");
+    EXPECT_EQ(m.mapped_to, "<unk>");
+    reported.push_back(m.word);
+  }
+  EXPECT_EQ(reported, (std::vector<std::string>{"strolls", ",", "then", "moonwalks", "!"}));
+}
+
+TEST(Vocabulary, EncodeMapsOutOfVocabularyWordsThroughWordNet) {
+  REQUIRE_WORDNET(wn);
+  const Vocabulary v = motion_vocabulary();
+  const std::string caption = "a person strolls, jogs and sprints, then jumped over the boxes xyzzy";
+  const Encoded e = v.encode(caption, wn);
+  ASSERT_EQ(e.ids.size(), tokenize_caption(caption).size());
+  struct Expected {
+    const char* word;
+    const char* mapped_to;
+    const char* how;
+  };
+  for (const Expected& x : {Expected{"strolls", "walk", "hypernym"}, Expected{"jogs", "runs", "hypernym"},
+                            Expected{"sprints", "runs", "hypernym"}, Expected{"jumped", "jumps", "lemma"},
+                            Expected{"boxes", "box", "lemma"}, Expected{"xyzzy", "<unk>", "unknown"}}) {
+    const WordMapping* m = mapping_of(e, x.word);
+    ASSERT_NE(m, nullptr) << x.word;
+    EXPECT_EQ(m->mapped_to, x.mapped_to) << x.word;
+    EXPECT_EQ(m->how, x.how) << x.word;
+  }
+  EXPECT_EQ(e.ids.back(), Vocabulary::kUnknownId);
+  // Every token not in the vocabulary as written is reported once, in caption order, and its id is the
+  // id of what it was mapped to.
+  size_t next = 0;
+  const auto tokens = tokenize_caption(caption);
+  for (size_t i = 0; i < tokens.size(); ++i) {
+    if (v.contains(tokens[i])) {
+      EXPECT_EQ(e.ids[i], v.id(tokens[i]));
+      continue;
+    }
+    ASSERT_LT(next, e.mappings.size());
+    EXPECT_EQ(e.mappings[next].word, tokens[i]);
+    EXPECT_EQ(e.ids[i], v.id(e.mappings[next].mapped_to));
+    EXPECT_EQ(e.mappings[next].mapped_to == "<unk>", e.mappings[next].how == "unknown");
+    ++next;
+  }
+  EXPECT_EQ(next, e.mappings.size());
+}
+
+TEST(Vocabulary, SynonymMappingPrefersTheFrequentVocabularyWord) {
+  REQUIRE_WORDNET(wn);
+  // "leap" shares a synset with "jump"; the captions have "jumps" (twice) but not "jump"; "runs" (twice)
+  // beats "run" (once).
+  const Vocabulary v = motion_vocabulary();
+  const Encoded e = v.encode("someone leaps and jogs", wn);
+  const WordMapping* m = mapping_of(e, "leaps");
+  ASSERT_NE(m, nullptr);
+  EXPECT_EQ(m->how, "synonym");
+  EXPECT_EQ(m->mapped_to, "jumps");
+  const WordMapping* jogs = mapping_of(e, "jogs");
+  ASSERT_NE(jogs, nullptr);
+  EXPECT_EQ(jogs->mapped_to, "runs");
+}
