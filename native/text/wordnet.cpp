@@ -97,17 +97,32 @@ WordNetLexicon::WordNetLexicon(const std::string& directory) : directory_(direct
     // with spaces).
     for_each_line(text, [&](const char* line, size_t n) {
       if (n == 0 || line[0] == ' ') return;
-      const std::vector<std::string> f = fields(line, n);
-      if (f.size() < 6) return;
-      const int synset_cnt = std::atoi(f[2].c_str());
-      const int p_cnt = std::atoi(f[3].c_str());
-      const size_t first_offset = 4 + static_cast<size_t>(p_cnt) + 2;
-      if (synset_cnt <= 0 || first_offset + synset_cnt > f.size()) return;
+      // Fields are read in place: allocating a string per field made loading twice as slow.
+      const char* p = line;
+      const char* end = line + n;
+      auto next_field = [&](const char*& start) -> size_t {
+        while (p < end && *p == ' ') ++p;
+        start = p;
+        while (p < end && *p != ' ') ++p;
+        return static_cast<size_t>(p - start);
+      };
+      const char* f;
+      const size_t lemma_len = next_field(f);
+      std::string lemma(f, lemma_len);
+      next_field(f);  // pos
+      next_field(f);
+      const int synset_cnt = std::atoi(f);
+      next_field(f);
+      const int p_cnt = std::atoi(f);
+      for (int k = 0; k < p_cnt + 2; ++k) next_field(f);  // pointer symbols, sense_cnt, tagsense_cnt
+      if (synset_cnt <= 0 || p >= end) return;
       IndexEntry entry;
       entry.offsets.reserve(synset_cnt);
-      for (int i = 0; i < synset_cnt; ++i)
-        entry.offsets.push_back(static_cast<uint32_t>(std::strtoul(f[first_offset + i].c_str(), nullptr, 10)));
-      index.emplace(f[0], std::move(entry));
+      for (int k = 0; k < synset_cnt; ++k) {
+        if (next_field(f) == 0) return;
+        entry.offsets.push_back(static_cast<uint32_t>(std::strtoul(f, nullptr, 10)));
+      }
+      index.emplace(std::move(lemma), std::move(entry));
     });
     const std::string exc = read_file(directory_ + "/" + kFileSuffix[p] + ".exc");
     for_each_line(exc, [&](const char* line, size_t n) {
