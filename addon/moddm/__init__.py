@@ -1,0 +1,31 @@
+"""moddm: text-to-motion for Blender (MoDDM discrete diffusion over motion tokens)."""
+
+bl_info = {
+    "name": "moddm: text to motion",
+    "author": "moddm contributors",
+    "version": (0, 1, 0),
+    "blender": (3, 4, 0),
+    "location": "3D Viewport > Sidebar > moddm",
+    "description": "Generate character animation from a sentence and key it onto an armature",
+    "category": "Animation",
+}
+
+import bpy
+
+from . import armature, contacts, export, generation, keying, native, operators, panel, preferences, properties, retarget  # noqa: E402,F401
+
+_modules = (properties, preferences, operators, panel)
+
+
+def register():
+    for module in _modules:
+        for cls in module.classes:
+            bpy.utils.register_class(cls)
+    properties.register()
+
+
+def unregister():
+    properties.unregister()
+    for module in reversed(_modules):
+        for cls in reversed(module.classes):
+            bpy.utils.unregister_class(cls)

@@ -1,0 +1,114 @@
+"""Generate one motion file per prompt, headless:
+
+  blender -b -P addon/moddm/batch.py -- --prompts prompts.txt|prompts.csv --out DIR
+          [--format bvh|fbx|glb|blend] [--seconds S] [--seed N] [--model DIR] [--steps N] [--guidance G]
+          [--no-foot-contacts]
+
+prompts.txt: one prompt per line (blank lines and lines starting with # are ignored).
+prompts.csv: columns prompt[,seconds[,seed[,name]]], an optional header row naming them.
+A prompt that cannot be generated is reported and skipped; the exit code is 1 if any failed."""
+import os
+import sys
+
+if __name__ == "__main__":  # run as a script: import the add-on package from the folder above
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from moddm.batch import main
+    sys.exit(main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []))
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import re  # noqa: E402
+import time  # noqa: E402
+
+import bpy  # noqa: E402
+
+from . import generation  # noqa: E402
+from .armature import create_reference_armature  # noqa: E402
+from .export import FORMATS, export  # noqa: E402
+from .native import ModdmError, Skeleton  # noqa: E402
+from .retarget import RigBinding  # noqa: E402
+
+
+def read_prompts(path, seconds, seed):
+    """[(line, name, Request)]; values that do not parse are kept so the job reports them."""
+    if not os.path.isfile(path):
+        raise ModdmError(f"no prompt file at '{path}'")
+    with open(path, newline="", encoding="utf-8") as f:
+        if path.lower().endswith(".csv"):
+            rows = list(csv.reader(f))
+            if rows and rows[0] and rows[0][0].strip().lower() == "prompt":
+                rows = [(i + 2, r) for i, r in enumerate(rows[1:])]
+            else:
+                rows = [(i + 1, r) for i, r in enumerate(rows)]
+        else:
+            rows = [(i + 1, [line.rstrip("\n")]) for i, line in enumerate(f)
+                    if line.strip() and not line.lstrip().startswith("#")]
+    jobs = []
+    for line, row in rows:
+        if not row:
+            continue
+        cells = [c.strip() for c in row] + [""] * 4
+        jobs.append((line, cells[3], cells[0], cells[1] or seconds, cells[2] or seed))
+    return jobs
+
+
+def _file_name(index, name, prompt):
+    stem = re.sub(r"[^A-Za-z0-9]+", "_", name or prompt).strip("_")[:48] or "motion"
+    return f"{index:03d}_{stem}"
+
+
+def run_one(args, model_dir, index, name, prompt, seconds, seed):
+    try:
+        seconds, seed = float(seconds), int(seed)
+    except ValueError:
+        raise ModdmError(f"duration '{seconds}' or seed '{seed}' is not a number") from None
+    request = generation.Request(prompt, seconds, 1, args.guidance, args.steps, seed).validate()
+    features = generation.generate(request, model_dir)[0]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    context = bpy.context
+    obj = create_reference_armature(context, mannequin=args.format != "bvh")
+    generation.apply_features(context.scene, RigBinding(obj, 'REFERENCE'), features, generation.action_name(prompt),
+                              args.foot_contacts)
+    path = os.path.join(args.out, _file_name(index, name, prompt) + "." + args.format)
+    return export(context, obj, path, args.format, Skeleton().fps)
+
+
+def main(argv):
+    parser = argparse.ArgumentParser(prog="blender -b -P addon/moddm/batch.py --", description=__doc__.split("\n")[0])
+    parser.add_argument("--prompts", required=True)
+    parser.add_argument("--out", required=True)
+    parser.add_argument("--format", default="bvh", choices=FORMATS)
+    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--model", default="")
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--guidance", type=float, default=4.0)
+    parser.add_argument("--no-foot-contacts", dest="foot_contacts", action="store_false")
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:
+        return stop.code
+    try:
+        model_dir = generation.resolve_model_dir(args.model)
+        generation.generator(model_dir)
+        jobs = read_prompts(args.prompts, args.seconds, args.seed)
+    except ModdmError as error:
+        print(f"moddm batch: {error}", file=sys.stderr)
+        return 2
+    failed, written, started = [], [], time.perf_counter()
+    for index, (line, name, prompt, seconds, seed) in enumerate(jobs, start=1):
+        begin = time.perf_counter()
+        label = f"[{index}/{len(jobs)}] line {line} '{prompt}'"
+        try:
+            path = run_one(args, model_dir, index, name, prompt, seconds, seed)
+        except ModdmError as error:
+            failed.append((line, prompt, str(error)))
+            print(f"{label}: FAILED: {error}", flush=True)
+            continue
+        written.append(path)
+        print(f"{label}: {path} ({time.perf_counter() - begin:.1f} s)", flush=True)
+    print(f"moddm batch: {len(written)} written, {len(failed)} failed, {time.perf_counter() - started:.1f} s "
+          f"-> {args.out}")
+    for line, prompt, error in failed:
+        print(f"  failed: line {line} '{prompt}': {error}")
+    return 1 if failed else 0

@@ -1,0 +1,50 @@
+"""Write a keyed armature's current action to BVH, FBX, glTF binary or .blend, with the action's timing."""
+import os
+
+import bpy
+
+from .native import ModdmError
+
+FORMATS = ("bvh", "fbx", "glb", "blend")
+
+
+def _select_only(context, objects):
+    for other in context.view_layer.objects:
+        other.select_set(False)
+    for obj in objects:
+        obj.select_set(True)
+    context.view_layer.objects.active = objects[0]
+
+
+def export(context, armature, path, file_format, fps):
+    """Export armature (and its skinned children) over the scene's frame range; the scene is set to `fps`
+    first because every exporter takes frame timing from the scene."""
+    if file_format not in FORMATS:
+        raise ModdmError(f"unknown export format '{file_format}': use one of {', '.join(FORMATS)}")
+    if armature is None or armature.type != 'ARMATURE' or armature.animation_data is None \
+            or armature.animation_data.action is None:
+        raise ModdmError("export needs an armature with a generated action")
+    scene = context.scene
+    scene.render.fps, scene.render.fps_base = int(fps), 1.0
+    start, end = (int(round(f)) for f in armature.animation_data.action.frame_range)
+    scene.frame_start, scene.frame_end = start, end
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    _select_only(context, [armature] + [child for child in armature.children if child.type == 'MESH'])
+    if file_format == "bvh":
+        result = bpy.ops.export_anim.bvh(filepath=path, frame_start=start, frame_end=end, rotate_mode='NATIVE',
+                                         root_transform_only=False)
+    elif file_format == "fbx":
+        result = bpy.ops.export_scene.fbx(filepath=path, use_selection=True, object_types={'ARMATURE', 'MESH'},
+                                          add_leaf_bones=False, bake_anim=True, bake_anim_use_all_actions=False,
+                                          bake_anim_use_nla_strips=False, bake_anim_force_startend_keying=True,
+                                          bake_anim_simplify_factor=0.0)
+    elif file_format == "glb":
+        result = bpy.ops.export_scene.gltf(filepath=path, export_format='GLB', use_selection=True,
+                                           export_animations=True, export_frame_range=True,
+                                           export_force_sampling=True, export_nla_strips=False,
+                                           export_anim_single_armature=False)
+    else:
+        result = bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    if 'FINISHED' not in result or not os.path.isfile(path):
+        raise ModdmError(f"the {file_format} exporter did not write '{path}'")
+    return path

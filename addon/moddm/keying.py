@@ -1,0 +1,161 @@
+"""Joint positions -> native swing-twist solve -> pose-bone keys, written as whole F-curves at once."""
+import bpy
+import numpy as np
+
+from .native import H3D_TO_BLENDER, ModdmError, require
+
+_LINEAR = 1  # index of 'LINEAR' in the keyframe interpolation enum (CONSTANT, LINEAR, BEZIER, ...)
+# 4.4 introduced slotted (layered) actions; 5.0 removed action.fcurves.
+SLOTTED_ACTIONS = bpy.app.version >= (4, 4, 0)
+
+
+def qmul(a, b):
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def qconj(q):
+    return q * np.array([1.0, -1.0, -1.0, -1.0])
+
+
+def continuous(quaternions):
+    """Flip signs so consecutive keys take the short way (q and -q are the same rotation)."""
+    q = quaternions.copy()
+    dots = np.sum(q[1:] * q[:-1], axis=-1)
+    flips = np.cumprod(np.where(dots < 0.0, -1.0, 1.0))
+    q[1:] *= flips[:, None]
+    return q
+
+
+def resample(joints, source_fps, target_fps):
+    """Linear resampling of (T, J, 3) positions from source_fps to target_fps, same duration."""
+    if source_fps == target_fps:
+        return joints
+    frames = joints.shape[0]
+    count = int(round((frames - 1) * target_fps / source_fps)) + 1
+    t = np.linspace(0.0, frames - 1, count)
+    i = np.minimum(np.floor(t).astype(int), frames - 2)
+    w = (t - i)[:, None, None]
+    return joints[i] * (1.0 - w) + joints[i + 1] * w
+
+
+def qrot(q, v):
+    w, u = q[..., :1], q[..., 1:]
+    return v + 2.0 * (w * np.cross(u, v) + np.cross(u, np.cross(u, v)))
+
+
+def solve(binding, joints):
+    """Blender pose-bone quaternions (T, 4) per mapped joint and locations (T, 3) per located joint."""
+    joints = np.ascontiguousarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (binding.skeleton.count, 3) or joints.shape[0] < 1:
+        raise ModdmError(f"joint positions must have shape (frames, {binding.skeleton.count}, 3), got {joints.shape}")
+    if not np.all(np.isfinite(joints)):
+        raise ModdmError("joint positions contain NaN or infinity")
+    solve_pose = require("solve_pose")
+    try:
+        _, local = solve_pose(joints, binding.rest)
+    except (RuntimeError, ValueError) as error:
+        raise ModdmError(f"pose solve failed: {error}") from None
+    local = np.asarray(local, dtype=np.float64)
+    world = np.empty_like(local)
+    for j, p in enumerate(binding.skeleton.parents):
+        world[:, j] = local[:, j] if p < 0 else qmul(world[:, p], local[:, j])
+    carried = {j: world[:, binding.carried[j]] for j in binding.mapping}
+    rotations = {}
+    for j, m in binding.conjugation.items():
+        a = binding.ancestor[j]
+        relative = carried[j] if a is None else qmul(qconj(carried[a]), carried[j])
+        rotations[j] = continuous(qmul(qmul(qconj(m)[None], relative), m[None]))
+    # Targets in armature space (root motion scaled to the rig). A free bone's location is its head's
+    # offset from the mapped ancestor, undone by the ancestor's rotation, minus the rest offset, in its
+    # own rest frame: loc = R^T (G_a^T (h - h_a) - (r - r_a)).
+    world_targets = (joints * binding.scale) @ H3D_TO_BLENDER.T
+    targets = world_targets @ binding.world_inverse[:3, :3].T + binding.world_inverse[:3, 3]
+    locations = {}
+    for j in binding.located:
+        a = binding.ancestor[j]
+        if a is None:
+            offset, rest_offset = targets[:, j], binding.rest_head[j]
+        else:
+            undone = qrot(qconj(carried[a]), (targets[:, j] - targets[:, a]) @ binding.to_armature)
+            offset, rest_offset = undone @ binding.to_armature.T, binding.rest_head[j] - binding.rest_head[a]
+        locations[j] = (offset - rest_offset) @ binding.rest_rotation[j]
+    return rotations, locations
+
+
+def new_action(obj, name):
+    """A new action assigned to obj; the action it had is kept (fake user) rather than overwritten.
+    Returns (action, fcurve factory (data_path, index, group) -> FCurve)."""
+    data = obj.animation_data or obj.animation_data_create()
+    if data.action is not None:
+        data.action.use_fake_user = True
+    action = bpy.data.actions.new(name)
+    action.use_fake_user = True
+    if SLOTTED_ACTIONS:
+        slot = action.slots.new(id_type='OBJECT', name=obj.name)
+        strip = action.layers.new("Layer").strips.new(type='KEYFRAME')
+        channelbag = strip.channelbag(slot, ensure=True)
+        groups = {}
+
+        def new_fcurve(path, index, group):
+            curve = channelbag.fcurves.new(path, index=index)
+            if group not in groups:
+                groups[group] = channelbag.groups.new(group)
+            curve.group = groups[group]
+            return curve
+        data.action = action
+        data.action_slot = slot
+    else:
+        action.id_root = 'OBJECT'
+
+        def new_fcurve(path, index, group):
+            return action.fcurves.new(path, index=index, action_group=group)
+        data.action = action
+    return action, new_fcurve
+
+
+def write_curve(curve, frames, values):
+    count = len(frames)
+    curve.keyframe_points.add(count)
+    co = np.empty(2 * count, dtype=np.float32)
+    co[0::2] = frames
+    co[1::2] = values
+    curve.keyframe_points.foreach_set('co', co)
+    curve.keyframe_points.foreach_set('interpolation', np.full(count, _LINEAR, dtype=np.int32))
+    curve.update()
+
+
+def write_pose(obj, name, frames, rotations, locations):
+    """One new action keying rotation_quaternion ({bone name: (T, 4)}) and location ({bone name: (T, 3)})
+    on the given frames."""
+    action, new_fcurve = new_action(obj, name)
+    for bone_name, quaternions in rotations.items():
+        obj.pose.bones[bone_name].rotation_mode = 'QUATERNION'
+        path = f'pose.bones["{bone_name}"].rotation_quaternion'
+        for i in range(4):
+            write_curve(new_fcurve(path, i, bone_name), frames, quaternions[:, i])
+    for bone_name, values in locations.items():
+        path = f'pose.bones["{bone_name}"].location'
+        for i in range(3):
+            write_curve(new_fcurve(path, i, bone_name), frames, values[:, i])
+    return action
+
+
+def key_joints(scene, binding, joints, name, source_fps, frame_start=1, match_scene_fps=True):
+    """Key (T, 22, 3) reference-axis joint positions onto the bound armature as a new action.
+    match_scene_fps: set the scene to the motion's rate (one key per motion frame); otherwise resample
+    the motion to the scene's rate. Sets the scene frame range to the motion."""
+    if match_scene_fps:
+        scene.render.fps, scene.render.fps_base = int(source_fps), 1.0
+    else:
+        joints = resample(joints, source_fps, scene.render.fps / scene.render.fps_base)
+    rotations, locations = solve(binding, joints)
+    frames = frame_start + np.arange(joints.shape[0], dtype=np.float64)
+    action = write_pose(binding.object, name, frames, {binding.mapping[j]: q for j, q in rotations.items()},
+                        {binding.mapping[j]: v for j, v in locations.items()})
+    scene.frame_start, scene.frame_end = frame_start, frame_start + joints.shape[0] - 1
+    return action

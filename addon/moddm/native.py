@@ -1,0 +1,75 @@
+"""The compiled core (_moddm) and the skeleton it defines; nothing here re-implements it."""
+import numpy as np
+
+
+class ModdmError(RuntimeError):
+    """Bad input or a missing piece, explained to the user (the operators report it, batch prints it)."""
+
+
+def module():
+    try:
+        from . import _moddm
+    except ImportError as error:
+        raise ModdmError(
+            f"The compiled module _moddm could not be loaded ({error}). Build it with "
+            "`cmake --build <build dir> --target _moddm` (it is placed in addon/moddm/), "
+            "then reinstall with scripts/install_addon.sh.") from None
+    return _moddm
+
+
+def require(name):
+    """A native function or constant by name, or a ModdmError naming what is missing."""
+    m = module()
+    if not hasattr(m, name):
+        raise ModdmError(f"The compiled module _moddm has no '{name}'; rebuild it from a newer source tree.")
+    return getattr(m, name)
+
+
+# HumanML3D is Y-up facing +Z, Blender Z-up facing -Y: (x, y, z) -> (x, -z, y). A proper rotation.
+H3D_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def to_blender(points):
+    return np.asarray(points, dtype=np.float64) @ H3D_TO_BLENDER.T
+
+
+def to_h3d(points):
+    return np.asarray(points, dtype=np.float64) @ H3D_TO_BLENDER
+
+
+class Skeleton:
+    """The reference skeleton as the native module defines it (names, parents, rest pose in metres)."""
+
+    def __init__(self):
+        self.joint_names = list(require("JOINT_NAMES"))
+        self.parents = [int(p) for p in require("PARENTS")]
+        self.rest_positions = np.asarray(require("REFERENCE_REST_POSITIONS"), dtype=np.float64)
+        self.fps = int(require("FPS"))
+        self.count = len(self.joint_names)
+
+    def children(self, joint):
+        return [j for j, p in enumerate(self.parents) if p == joint]
+
+    def primary_child(self, joint):
+        """The child a joint's bone points at: the only one, or where it branches (pelvis, chest) the upper."""
+        children = self.children(joint)
+        return max(children, key=lambda c: self.rest_positions[c, 1]) if children else None
+
+    def carried_bone(self, joint):
+        """The solver's bone (indexed by child joint) whose rotation a joint-rotation rig gives `joint`:
+        the bone leaving it, or for chain ends the bone arriving at it."""
+        child = self.primary_child(joint)
+        return joint if child is None else child
+
+
+def feature_slice(name):
+    begin, end = require("FEATURE_LAYOUT")[name]
+    return slice(int(begin), int(end))
+
+
+def features_to_joints(features):
+    features = np.ascontiguousarray(features, dtype=np.float32)
+    dim = int(require("FEATURE_DIM"))
+    if features.ndim != 2 or features.shape[1] != dim or features.shape[0] < 1:
+        raise ModdmError(f"motion features must have shape (frames, {dim}), got {features.shape}")
+    return np.asarray(require("features_to_joints")(features), dtype=np.float64)

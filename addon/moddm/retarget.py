@@ -1,0 +1,132 @@
+"""Which bone of an armature plays each skeleton joint, and the constant maths that turns the native solver's
+parent-relative rotations (reference axes, rest = identity) into that armature's pose-bone rotations."""
+import json
+import os
+
+import numpy as np
+from mathutils import Matrix
+
+from .native import H3D_TO_BLENDER, ModdmError, Skeleton
+
+PRESETS = (
+    ('AUTO', "Auto (by name)", "Pick the preset whose bone names match the most joints"),
+    ('REFERENCE', "moddm reference", "Bones named after the skeleton's joints (the reference armature)"),
+    ('MIXAMO', "Mixamo", "mixamorig:Hips, LeftUpLeg, ... (any 'prefix:')"),
+    ('RIGIFY', "Rigify", "DEF- bones, else ORG- bones, else metarig names"),
+    ('UNREAL', "Unreal", "pelvis, thigh_l, calf_l, ..."),
+)
+
+
+def _load_presets():
+    with open(os.path.join(os.path.dirname(__file__), "presets", "rigs.json"), encoding="utf-8") as f:
+        presets = json.load(f)
+    presets.pop("_about", None)
+    return presets
+
+
+def _plain(name):
+    return name.rsplit(":", 1)[-1].lower()
+
+
+def _match(candidates, bone_names):
+    by_plain = {_plain(b): b for b in bone_names}
+    for candidate in [candidates] if isinstance(candidates, str) else candidates:
+        if candidate in bone_names:
+            return candidate
+        if _plain(candidate) in by_plain:
+            return by_plain[_plain(candidate)]
+    return None
+
+
+def find_mapping(bone_names, preset, skeleton):
+    """(mapping joint index -> bone name, preset used, names of unmapped joints)."""
+    presets = _load_presets()
+    presets["REFERENCE"] = {name: name for name in skeleton.joint_names}
+    if preset == 'AUTO':
+        scored = [(len(find_mapping(bone_names, key, skeleton)[0]), key) for key in ("REFERENCE", "MIXAMO", "RIGIFY", "UNREAL")]
+        preset = max(scored, key=lambda s: s[0])[1]
+    if preset not in presets:
+        raise ModdmError(f"unknown rig preset '{preset}'; use one of {', '.join(p[0] for p in PRESETS)}")
+    table = presets[preset]
+    mapping = {}
+    for j, joint in enumerate(skeleton.joint_names):
+        bone = _match(table[joint], set(bone_names))
+        if bone is not None:
+            mapping[j] = bone
+    unmapped = [joint for j, joint in enumerate(skeleton.joint_names) if j not in mapping]
+    return mapping, preset, unmapped
+
+
+def _rotation(matrix3):
+    return np.array(Matrix(matrix3.tolist()).to_quaternion())
+
+
+class RigBinding:
+    """An armature bound to the skeleton: its mapped bones, its rest pose in reference axes (for the solver's
+    custom-rest solve) and, per mapped bone, the rest-frame conjugation into Blender bone space."""
+
+    def __init__(self, obj, preset='AUTO'):
+        if obj is None or obj.type != 'ARMATURE':
+            raise ModdmError("select an armature (or create the reference armature) as the target")
+        self.object = obj
+        self.skeleton = skeleton = Skeleton()
+        self.mapping, self.preset, self.unmapped = find_mapping(obj.data.bones.keys(), preset, skeleton)
+        if 0 not in self.mapping:
+            raise ModdmError(f"armature '{obj.name}' has no bone for the pelvis with preset {self.preset}; "
+                             "choose the rig's preset or rename its hip bone")
+        if len(self.mapping) < 8:
+            raise ModdmError(f"armature '{obj.name}' matches only {len(self.mapping)} of {skeleton.count} joints "
+                             f"with preset {self.preset} (unmapped: {', '.join(self.unmapped)})")
+        world = np.array(obj.matrix_world)
+        self.world_inverse = np.linalg.inv(world)
+        world_rotation = np.array(obj.matrix_world.to_3x3().normalized())
+        bones = {j: obj.data.bones[name] for j, name in self.mapping.items()}
+        joint_of = {name: j for j, name in self.mapping.items()}
+
+        # Rest pose in reference axes (metres, world scale); unmapped joints follow the reference offsets.
+        heads_world = {j: (world @ np.append(np.array(b.head_local), 1.0))[:3] for j, b in bones.items()}
+        rest = np.zeros((skeleton.count, 3))
+        ref = skeleton.rest_positions
+        ratios = [np.linalg.norm(heads_world[j] - heads_world[p]) / np.linalg.norm(ref[j] - ref[p])
+                  for j, p in enumerate(skeleton.parents) if p >= 0 and j in bones and p in bones]
+        self.scale = float(np.median(ratios)) if ratios else 1.0
+        if abs(self.scale - 1.0) < 1e-4:
+            self.scale = 1.0
+        for j, p in enumerate(skeleton.parents):
+            if j in bones:
+                rest[j] = H3D_TO_BLENDER.T @ heads_world[j]
+            else:
+                rest[j] = (rest[p] if p >= 0 else 0.0) + (ref[j] - (ref[p] if p >= 0 else 0.0)) * self.scale
+        self.rest = rest
+
+        # Bone j carries the world rotation G_j of the solver's bone leaving joint j. Its pose rotation is
+        # B = m^-1 (G_a^-1 G_j) m, m = rotation (reference axes -> world -> bone rest), a = the nearest
+        # mapped ancestor in the rig (bones between them stay at rest).
+        self.to_armature = world_rotation.T @ H3D_TO_BLENDER  # reference axes -> armature axes
+        self.carried, self.conjugation, self.ancestor = {}, {}, {}
+        self.rest_head, self.rest_rotation, self.connected = {}, {}, {}
+        for j, bone in bones.items():
+            bone_rest = np.array(bone.matrix_local.to_3x3().normalized())
+            self.carried[j] = skeleton.carried_bone(j)
+            self.conjugation[j] = _rotation(self.to_armature.T @ bone_rest)
+            self.rest_head[j], self.rest_rotation[j] = np.array(bone.head_local), bone_rest
+            self.connected[j] = bone.use_connect
+            parent = bone.parent
+            while parent is not None and parent.name not in joint_of:
+                parent = parent.parent
+            self.ancestor[j] = joint_of[parent.name] if parent is not None else None
+        if self.connected[0]:
+            raise ModdmError(f"the pelvis bone '{self.mapping[0]}' is connected to its parent, so it cannot move; "
+                             "disconnect it in Edit Mode")
+        # A rig with the reference skeleton's proportions also gets its other free bones' offsets keyed, so
+        # every joint lands exactly (the solver's pelvis and chest branch into bones of their own).
+        lengths = [abs(np.linalg.norm(rest[j] - rest[p]) - np.linalg.norm(ref[j] - ref[p]))
+                   for j, p in enumerate(skeleton.parents) if p >= 0]
+        self.exact = len(bones) == skeleton.count and max(lengths) < 1e-3
+        self.located = [j for j in bones if j == 0 or (self.exact and not self.connected[j])]
+
+    def report(self):
+        text = f"rig preset {self.preset}: {len(self.mapping)}/{self.skeleton.count} joints mapped"
+        if self.unmapped:
+            text += f"; unmapped: {', '.join(self.unmapped)}"
+        return text

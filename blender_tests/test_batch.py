@@ -1,0 +1,57 @@
+"""Batch generation: three prompts, one invalid -> two files, the third reported, non-zero exit."""
+import os
+import subprocess
+import sys
+import tempfile
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bpy  # noqa: E402
+from harness import SOURCE_DIR, Suite, native  # noqa: E402
+
+from moddm import generation  # noqa: E402
+
+BATCH = os.path.join(SOURCE_DIR, "addon", "moddm", "batch.py")
+
+
+def run_batch(*args):
+    command = [bpy.app.binary_path, "-b", "--factory-startup", "-P", BATCH, "--"] + list(args)
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    print("\n".join("  | " + line for line in result.stdout.splitlines() if "moddm" in line or "[" in line))
+    return result
+
+
+def test_three_prompts_one_invalid():
+    folder = tempfile.mkdtemp(prefix="moddm_batch_")
+    prompts = os.path.join(folder, "prompts.csv")
+    with open(prompts, "w") as f:
+        f.write("prompt,seconds,seed\n"
+                "a person walks forward,3,1\n"
+                "a person waves with the right hand,60,2\n"
+                "a person jumps up,2.5,3\n")
+    out = os.path.join(folder, "out")
+    result = run_batch("--prompts", prompts, "--out", out, "--format", "bvh", "--steps", "10")
+    assert result.returncode == 1, (result.returncode, result.stderr[-2000:])
+    files = sorted(os.listdir(out))
+    assert len(files) == 2 and all(f.endswith(".bvh") for f in files), files
+    assert "2 written, 1 failed" in result.stdout
+    assert "line 3 'a person waves with the right hand'" in result.stdout and "longer than" in result.stdout
+    for name, seconds in zip(files, (3.0, 2.5)):
+        text = open(os.path.join(out, name)).read()
+        assert f"Frames: {int(seconds * 20)}" in text or f"Frames: {int(seconds * 20) - 1}" in text, name
+
+
+def test_missing_prompt_file():
+    result = run_batch("--prompts", "/nonexistent/prompts.txt", "--out", tempfile.mkdtemp())
+    assert result.returncode != 0 and "no prompt file" in result.stderr + result.stdout, result.stderr
+
+
+suite = Suite("test_batch")
+model_dir = generation.default_model_dir()
+if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
+    suite.run(test_three_prompts_one_invalid)
+    suite.run(test_missing_prompt_file)
+else:
+    reason = f"needs _moddm.Generator and a trained model in {model_dir}"
+    suite.skip(test_three_prompts_one_invalid, reason)
+    suite.skip(test_missing_prompt_file, reason)
+suite.finish()

@@ -1,0 +1,224 @@
+"""Reference armature, keying accuracy, action handling, resampling, foot contacts, retargeting."""
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+from harness import Suite, fixture_features, native, world_heads  # noqa: E402
+from mathutils import Matrix, Vector  # noqa: E402
+
+from moddm import contacts, generation, keying  # noqa: E402
+from moddm.armature import create_reference_armature, rest_heads  # noqa: E402
+from moddm.retarget import RigBinding  # noqa: E402
+
+TOLERANCE = 0.01  # metres
+skeleton = native.Skeleton()
+
+
+def key_fixture(obj, foot_contacts=False, match_scene_fps=True, name="a person walks"):
+    features = fixture_features()
+    binding = RigBinding(obj, 'AUTO')
+    action = generation.apply_features(bpy.context.scene, binding, features, name, foot_contacts, match_scene_fps)
+    return binding, action, generation.decode(features, skeleton, foot_contacts)
+
+
+def heads_by_joint(obj, frames):
+    order = [obj.pose.bones.find(name) for name in skeleton.joint_names]
+    return world_heads(obj, frames)[:, order]
+
+
+def test_reference_armature():
+    obj = create_reference_armature(bpy.context)
+    bones = [obj.data.bones[name] for name in skeleton.joint_names]
+    assert len(obj.data.bones) == skeleton.count
+    for j, p in enumerate(skeleton.parents):
+        assert (bones[j].parent.name if bones[j].parent else None) == (skeleton.joint_names[p] if p >= 0 else None)
+    heads = np.array([b.head_local for b in bones])
+    assert np.abs(heads - rest_heads(skeleton)).max() < 1e-6
+    assert abs(heads[:, 2].min()) < 1e-6, "feet on the floor"
+    # Y-up +Z-forward -> Z-up -Y-forward: the head is above the pelvis, left hip at +x, toes towards -Y.
+    names = skeleton.joint_names
+    assert heads[names.index("head"), 2] > heads[0, 2] + 0.4
+    assert heads[names.index("left_hip"), 0] > 0.05
+    assert heads[names.index("left_foot"), 1] < heads[names.index("left_ankle"), 1] - 0.05
+    mesh = [c for c in obj.children if c.type == 'MESH']
+    assert len(mesh) == 1 and mesh[0].modifiers[0].type == 'ARMATURE' and mesh[0].modifiers[0].object == obj
+    assert sorted(g.name for g in mesh[0].vertex_groups) == sorted(names)
+    assert len(mesh[0].data.vertices) > 500
+
+
+def test_fixture_keys_reproduce_joints():
+    obj = create_reference_armature(bpy.context)
+    _, action, joints = key_fixture(obj)
+    scene = bpy.context.scene
+    frames = joints.shape[0]
+    assert scene.render.fps == 20 and scene.frame_start == 1 and scene.frame_end == frames
+    assert tuple(action.frame_range) == (1.0, float(frames))
+    heads = heads_by_joint(obj, range(1, frames + 1))
+    error = np.linalg.norm(heads - native.to_blender(joints), axis=-1)
+    print(f"  fixture: {frames} frames, max joint error {error.max() * 1000:.3f} mm, mean {error.mean() * 1000:.3f} mm")
+    assert error.max() < TOLERANCE
+    # The motion really moves (a walk): the pelvis travels and the knees bend.
+    assert np.linalg.norm(heads[-1, 0, :2] - heads[0, 0, :2]) > 0.5
+
+
+def test_existing_action_preserved():
+    obj = create_reference_armature(bpy.context)
+    old = bpy.data.actions.new("hand keyed")
+    curve = old.fcurves.new('pose.bones["head"].rotation_quaternion', index=0)
+    curve.keyframe_points.insert(1, 0.5)
+    obj.animation_data_create().action = old
+    _, first, _ = key_fixture(obj, name="walk one")
+    _, second, _ = key_fixture(obj, name="walk one")
+    assert obj.animation_data.action == second and second != first
+    assert first.name == "walk one" and second.name.startswith("walk one") and second.name != first.name
+    assert old.name in bpy.data.actions and old.use_fake_user and first.use_fake_user
+    assert len(old.fcurves) == 1 and old.fcurves[0].keyframe_points[0].co[1] == 0.5
+
+
+def test_resample_to_scene_rate():
+    obj = create_reference_armature(bpy.context)
+    scene = bpy.context.scene
+    scene.render.fps = 30
+    _, action, joints = key_fixture(obj, match_scene_fps=False)
+    frames = joints.shape[0]
+    expected = int(round((frames - 1) * 1.5)) + 1
+    assert scene.render.fps == 30 and scene.frame_end == expected
+    assert tuple(action.frame_range) == (1.0, float(expected))
+    # Frame 1 + 3k is motion frame 2k exactly.
+    ks = np.arange(0, (expected - 1) // 3 + 1)
+    heads = heads_by_joint(obj, 1 + 3 * ks)
+    error = np.linalg.norm(heads - native.to_blender(joints[2 * ks]), axis=-1)
+    assert error.max() < TOLERANCE, error.max()
+
+
+def test_foot_contacts_pin_planted_feet():
+    features = fixture_features()
+    raw = native.features_to_joints(features)
+    contact = features[:, native.feature_slice("foot_contact")] > 0.5
+    pinned = contacts.pin_feet(raw, features[:, native.feature_slice("foot_contact")], skeleton)
+    names = skeleton.joint_names
+    checked = 0
+    for side, (heel, toe) in (("left", (0, 1)), ("right", (2, 3))):
+        hip, knee, ankle, foot = (names.index(f"{side}_{p}") for p in ("hip", "knee", "ankle", "foot"))
+        for t in range(1, len(raw)):
+            for channel, joint in ((heel, ankle), (toe, foot)):
+                # A pivot held on consecutive frames does not slide horizontally.
+                if contact[t, channel] and contact[t - 1, channel] and (channel == heel or not contact[t, heel]) \
+                        and (channel == heel or not contact[t - 1, heel]):
+                    slide = np.linalg.norm((pinned[t, joint] - pinned[t - 1, joint])[[0, 2]])
+                    before = np.linalg.norm((raw[t, joint] - raw[t - 1, joint])[[0, 2]])
+                    assert slide < 1e-6, (side, t, slide, before)
+                    checked += 1
+        for a, b in ((hip, knee), (knee, ankle), (ankle, foot)):
+            lengths = np.linalg.norm(pinned[:, a] - pinned[:, b], axis=-1)
+            original = np.linalg.norm(raw[:, a] - raw[:, b], axis=-1)
+            assert np.abs(lengths - original).max() < 1e-6
+    assert checked > 20, checked
+    untouched = [j for j in range(skeleton.count) if not any(names[j].endswith(p) for p in ("knee", "ankle", "foot"))]
+    assert np.abs(pinned[:, untouched] - raw[:, untouched]).max() == 0.0
+    before = np.abs(np.diff(raw[:, [names.index("left_foot")], 0], axis=0))[contact[1:, 1] & contact[:-1, 1]].sum()
+    print(f"  contacts: {checked} planted frame pairs held; left toe slide before cleanup {before * 1000:.1f} mm")
+    # Keyed with cleanup on, the rig follows the pinned joints.
+    obj = create_reference_armature(bpy.context)
+    _, _, joints = key_fixture(obj, foot_contacts=True)
+    assert np.abs(joints - pinned).max() < 1e-9
+    heads = heads_by_joint(obj, range(1, len(joints) + 1))
+    assert np.linalg.norm(heads - native.to_blender(joints), axis=-1).max() < TOLERANCE
+
+
+def _mixamo_rig(scale=0.01):
+    """A Mixamo-named rig in centimetres under a 0.01 object scale (as FBX imports are), other proportions,
+    an A-pose, other rolls, no toe bones, and an unmapped extra bone between hips and spine."""
+    data = bpy.data.armatures.new("mixamo")
+    obj = bpy.data.objects.new("mixamo", data)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.scale = (scale, scale, scale)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode='EDIT')
+    rest = rest_heads(skeleton) * 1.15 / scale
+    names = {"pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
+             "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine1", "left_ankle": "LeftFoot",
+             "right_ankle": "RightFoot", "spine3": "Spine2", "neck": "Neck", "left_collar": "LeftShoulder",
+             "right_collar": "RightShoulder", "head": "Head", "left_shoulder": "LeftArm",
+             "right_shoulder": "RightArm", "left_elbow": "LeftForeArm", "right_elbow": "RightForeArm",
+             "left_wrist": "LeftHand", "right_wrist": "RightHand"}
+    # A-pose: arms raised 45 degrees about the shoulders.
+    for side, sign in (("left", 1), ("right", -1)):
+        pivot = rest[skeleton.joint_names.index(f"{side}_shoulder")].copy()
+        turn = np.array(Matrix.Rotation(sign * np.radians(-45), 3, 'Y'))
+        for part in ("elbow", "wrist"):
+            j = skeleton.joint_names.index(f"{side}_{part}")
+            rest[j] = pivot + turn @ (rest[j] - pivot)
+    bones = {}
+    for j, joint in enumerate(skeleton.joint_names):
+        if joint not in names:
+            continue
+        bone = data.edit_bones.new("mixamorig:" + names[joint])
+        bone.head = Vector(rest[j])
+        child = skeleton.primary_child(j)
+        tip = rest[child] if child is not None and skeleton.joint_names[child] in names else rest[j] + (0, 0, 8)
+        bone.tail = Vector(tip)
+        bone.roll = 0.3 * j
+        bones[j] = bone
+    extra = data.edit_bones.new("mixamorig:Extra")
+    extra.head, extra.tail = bones[0].head, bones[0].head + Vector((0, 0, 3))
+    extra.parent = bones[0]
+    for j, bone in bones.items():
+        p = skeleton.parents[j]
+        if p >= 0:
+            bone.parent = extra if p == 0 else bones[p]
+    bpy.ops.object.mode_set(mode='OBJECT')
+    return obj
+
+
+def test_retarget_mixamo_rig():
+    obj = _mixamo_rig()
+    binding, action, joints = key_fixture(obj)
+    assert binding.preset == "MIXAMO" and binding.unmapped == ["left_foot", "right_foot"]
+    assert "unmapped: left_foot, right_foot" in binding.report()
+    assert not binding.exact and binding.located == [0]
+    frames = joints.shape[0]
+    index = {j: obj.pose.bones.find(name) for j, name in binding.mapping.items()}
+    heads = world_heads(obj, range(1, frames + 1))
+    target = native.to_blender(joints)
+    worst = 0.0
+    for j, p in enumerate(skeleton.parents):
+        if p < 0 or j not in binding.mapping or p not in binding.mapping:
+            continue
+        got = heads[:, index[j]] - heads[:, index[p]]
+        want = target[:, j] - target[:, p]
+        cos = np.sum(got * want, -1) / np.linalg.norm(got, axis=-1) / np.linalg.norm(want, axis=-1)
+        worst = max(worst, np.degrees(np.arccos(np.clip(cos.min(), -1, 1))))
+    pelvis = heads[:, index[0]]
+    print(f"  mixamo rig: worst bone direction error {worst:.3f} deg")
+    assert worst < 1.0
+    # Root motion scaled to the rig's size (1.15).
+    assert np.abs(pelvis - target[:, 0] * binding.scale).max() < 1e-3 and abs(binding.scale - 1.15) < 1e-3
+
+
+def test_generated_motion_keys_reproduce_joints():
+    request = generation.Request("a person walks forward and turns around", seconds=4.0, steps=20, seed=3)
+    features = generation.generate(request, generation.resolve_model_dir())[0]
+    obj = create_reference_armature(bpy.context)
+    binding = RigBinding(obj)
+    generation.apply_features(bpy.context.scene, binding, features, request.prompt, False)
+    joints = generation.decode(features, skeleton, False)
+    heads = heads_by_joint(obj, range(1, len(joints) + 1))
+    error = np.linalg.norm(heads - native.to_blender(joints), axis=-1)
+    print(f"  generated: {len(joints)} frames, max joint error {error.max() * 1000:.3f} mm")
+    assert error.max() < TOLERANCE
+
+
+suite = Suite("test_keying")
+for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_existing_action_preserved,
+             test_resample_to_scene_rate, test_foot_contacts_pin_planted_feet, test_retarget_mixamo_rig):
+    suite.run(test)
+model_dir = generation.default_model_dir()
+if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
+    suite.run(test_generated_motion_keys_reproduce_joints)
+else:
+    suite.skip(test_generated_motion_keys_reproduce_joints,
+               f"needs _moddm.Generator and a trained model in {model_dir}")
+suite.finish()
