@@ -1,0 +1,40 @@
+#include <cstdio>
+
+#include "cli/command.h"
+#include "motion/dataset_prepare.h"
+
+namespace {
+
+int run_prepare(const std::vector<std::string>& raw) {
+  moddm::cli::Args args(raw, {"no-mirror"});
+  args.allow_only({"captions", "preset", "no-mirror", "captions-per-clip", "val", "test", "seed", "threads"});
+  if (args.positional().size() != 2) {
+    std::fprintf(stderr,
+                 "usage: moddm prepare SRC OUT [--captions FILE.csv|.tsv] [--preset NAME|auto] [--no-mirror]\n"
+                 "                     [--captions-per-clip N] [--val 0.05] [--test 0.15] [--seed N] [--threads N]\n"
+                 "SRC: a folder of .bvh files with Bandai-Namco labels (.json + cfg/), or with a captions file\n"
+                 "     (columns: file, caption[, start_s, end_s]). OUT: the dataset folder to write.\n");
+    return 2;
+  }
+  moddm::PrepareOptions options;
+  options.source_dir = args.positional()[0];
+  options.output_dir = args.positional()[1];
+  options.captions_file = args.get("captions", "");
+  options.skeleton_preset = args.get("preset", "auto");
+  options.mirror = !args.has("no-mirror");
+  options.captions_per_clip = args.get_int("captions-per-clip", options.captions_per_clip);
+  options.val_fraction = args.get_double("val", options.val_fraction);
+  options.test_fraction = args.get_double("test", options.test_fraction);
+  options.seed = static_cast<uint64_t>(args.get_int("seed", 0));
+  options.threads = args.get_int("threads", options.threads);
+  moddm::ProgressBar bar("prepare", 0);
+  const moddm::PrepareSummary summary = moddm::prepare_dataset(options, bar.callback());
+  bar.finish();
+  std::printf("%s", summary.to_text().c_str());
+  return 0;
+}
+
+const moddm::cli::RegisterCommand reg("prepare", "prepare a HumanML3D-layout dataset from BVH motion capture",
+                                      run_prepare);
+
+}  // namespace

@@ -1,0 +1,468 @@
+#include "motion/dataset_prepare.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+
+#include "motion/bvh.h"
+#include "motion/feature_codec.h"
+#include "motion/npy.h"
+#include "motion/skeleton_map.h"
+#include "text/captions.h"
+#include "text/pos_tagger.h"
+
+namespace fs = std::filesystem;
+
+namespace moddm {
+namespace {
+
+struct CaptionRange {
+  std::string caption;
+  double start_s = 0.0, end_s = 0.0;  // 0, 0: the whole clip
+};
+
+struct SourceClip {
+  fs::path path;
+  std::string recording;  // path relative to the source folder, without extension
+  std::vector<CaptionRange> captions;
+  std::string content, style;  // labels (Bandai-Namco layout)
+};
+
+struct ClipRecord {
+  std::string id, split, recording, content, style;
+  int64_t first_frame = 0, last_frame = 0, rows = 0;
+};
+
+uint64_t fnv1a(const std::string& s, uint64_t seed) {
+  uint64_t h = 1469598103934665603ull ^ (seed * 0x9e3779b97f4a7c15ull);
+  for (unsigned char c : s) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+std::string trim(const std::string& s) {
+  size_t b = s.find_first_not_of(" \t\r\n");
+  if (b == std::string::npos) return {};
+  size_t e = s.find_last_not_of(" \t\r\n");
+  return s.substr(b, e - b + 1);
+}
+
+// One CSV or TSV record; CSV fields may be double-quoted with "" escapes.
+std::vector<std::string> split_record(const std::string& line, char sep) {
+  std::vector<std::string> fields;
+  std::string field;
+  bool quoted = false;
+  for (size_t i = 0; i < line.size(); ++i) {
+    char c = line[i];
+    if (quoted) {
+      if (c == '"' && i + 1 < line.size() && line[i + 1] == '"') field += '"', ++i;
+      else if (c == '"') quoted = false;
+      else field += c;
+    } else if (c == '"' && trim(field).empty()) {
+      quoted = true;
+      field.clear();
+    } else if (c == sep) {
+      fields.push_back(trim(field));
+      field.clear();
+    } else {
+      field += c;
+    }
+  }
+  fields.push_back(trim(field));
+  return fields;
+}
+
+double parse_seconds(const std::string& text, const std::string& where) {
+  try {
+    size_t used = 0;
+    double v = std::stod(text, &used);
+    if (used != text.size() || !std::isfinite(v) || v < 0) throw std::invalid_argument("");
+    return v;
+  } catch (const std::logic_error&) {
+    throw std::runtime_error(where + ": '" + text + "' is not a time in seconds");
+  }
+}
+
+std::map<std::string, SourceClip> read_captions_file(const fs::path& file, const fs::path& source) {
+  std::ifstream in(file);
+  if (!in) throw std::runtime_error(file.string() + ": cannot open the captions file");
+  const char sep = file.extension() == ".tsv" ? '\t' : ',';
+  std::map<std::string, SourceClip> clips;
+  std::string line;
+  for (int number = 1; std::getline(in, line); ++number) {
+    if (trim(line).empty() || trim(line)[0] == '#') continue;
+    const std::string where = file.string() + ":" + std::to_string(number);
+    auto fields = split_record(line, sep);
+    if (number == 1 && (fields[0] == "file" || fields[0] == "filename")) continue;  // header row
+    if (fields.size() != 2 && fields.size() != 4)
+      throw std::runtime_error(where + ": expected 2 or 4 columns (file, caption[, start_s, end_s]), found " +
+                               std::to_string(fields.size()));
+    if (fields[1].empty()) throw std::runtime_error(where + ": empty caption");
+    CaptionRange range{fields[1]};
+    if (fields.size() == 4) {
+      range.start_s = parse_seconds(fields[2], where);
+      range.end_s = parse_seconds(fields[3], where);
+      if (range.end_s <= range.start_s)
+        throw std::runtime_error(where + ": end time must be after start time");
+    }
+    fs::path path = source / fields[0];
+    if (path.extension().empty()) path += ".bvh";
+    auto& clip = clips[path.string()];
+    clip.path = path;
+    clip.recording = fs::relative(path, source).replace_extension().generic_string();
+    clip.captions.push_back(range);
+  }
+  return clips;
+}
+
+// Bandai-Namco label lists: cfg/content_label.txt lines like "dataset-1_walk", 0-based.
+std::vector<std::string> read_label_list(const fs::path& file) {
+  std::ifstream in(file);
+  std::vector<std::string> labels;
+  std::string line;
+  while (std::getline(in, line)) {
+    line = trim(line);
+    if (!line.empty()) labels.push_back(strip_dataset_prefix(line));
+  }
+  return labels;
+}
+
+struct LabelSet {
+  std::vector<std::string> contents, styles;
+};
+
+// Finds cfg/ beside or above the clip's folder, as the Bandai-Namco datasets lay it out.
+const LabelSet* labels_for(const fs::path& clip, std::map<fs::path, LabelSet>& cache) {
+  for (fs::path dir = clip.parent_path(); !dir.empty(); dir = dir.parent_path()) {
+    fs::path cfg = dir / "cfg";
+    if (fs::exists(cfg / "content_label.txt") && fs::exists(cfg / "style_label.txt")) {
+      auto it = cache.find(cfg);
+      if (it == cache.end())
+        it = cache.emplace(cfg, LabelSet{read_label_list(cfg / "content_label.txt"),
+                                         read_label_list(cfg / "style_label.txt")}).first;
+      return &it->second;
+    }
+    if (dir == dir.parent_path()) break;
+  }
+  return nullptr;
+}
+
+std::vector<SourceClip> discover_sources(const PrepareOptions& options, std::vector<SkippedFile>& skipped) {
+  const fs::path source(options.source_dir);
+  if (!fs::is_directory(source))
+    throw std::runtime_error(options.source_dir + ": not a folder; give a folder of .bvh files");
+  fs::path captions_file = options.captions_file;
+  if (captions_file.empty()) {
+    for (const char* name : {"captions.csv", "captions.tsv"})
+      if (fs::exists(source / name)) captions_file = source / name;
+  }
+  std::vector<SourceClip> clips;
+  if (!captions_file.empty()) {
+    for (auto& [path, clip] : read_captions_file(captions_file, source)) {
+      if (fs::exists(clip.path)) clips.push_back(clip);
+      else skipped.push_back({clip.path.string(), "listed in " + captions_file.string() + " but not found"});
+    }
+    return clips;
+  }
+  std::map<fs::path, LabelSet> label_cache;
+  std::vector<fs::path> files;
+  for (const auto& entry : fs::recursive_directory_iterator(source))
+    if (entry.is_regular_file() && entry.path().extension() == ".bvh") files.push_back(entry.path());
+  std::sort(files.begin(), files.end());
+  for (const auto& file : files) {
+    SourceClip clip;
+    clip.path = file;
+    clip.recording = fs::relative(file, source).replace_extension().generic_string();
+    fs::path label_file = fs::path(file).replace_extension(".json");
+    const LabelSet* labels = labels_for(file, label_cache);
+    if (!fs::exists(label_file) || !labels) {
+      skipped.push_back({file.string(), "no caption: neither a captions file nor a Bandai-Namco label (.json + cfg/)"});
+      continue;
+    }
+    try {
+      std::ifstream in(label_file);
+      auto json = nlohmann::json::parse(in);
+      size_t content = json.at("content").get<size_t>(), style = json.at("style").get<size_t>();
+      clip.content = labels->contents.at(content);
+      clip.style = labels->styles.at(style);
+    } catch (const std::exception& e) {
+      skipped.push_back({file.string(), "unreadable label file " + label_file.string() + ": " + e.what()});
+      continue;
+    }
+    clips.push_back(clip);
+  }
+  return clips;
+}
+
+void write_lines(const fs::path& file, const std::vector<std::string>& lines) {
+  std::ofstream out(file);
+  for (const auto& line : lines) out << line << '\n';
+  if (!out) throw std::runtime_error(file.string() + ": write failed");
+}
+
+void write_motion(const fs::path& out, const std::string& id, const EncodedMotion& motion,
+                  const std::vector<std::string>& captions) {
+  NpyArray features{{motion.features.rows(), kFeatureDim},
+                    std::vector<double>(motion.features.data(), motion.features.data() + motion.features.size())};
+  write_npy((out / "new_joint_vecs" / (id + ".npy")).string(), features);
+  NpyArray joints{{motion.joints.rows(), kNumJoints, 3},
+                  std::vector<double>(motion.joints.data(), motion.joints.data() + motion.joints.size())};
+  write_npy((out / "new_joints" / (id + ".npy")).string(), joints);
+  std::vector<std::string> lines;
+  for (const auto& caption : captions) lines.push_back(caption + "#" + humanml3d_token_line(caption) + "#0.0#0.0");
+  write_lines(out / "texts" / (id + ".txt"), lines);
+}
+
+// Per-dimension sums over the training features, for Mean.npy / Std.npy.
+struct FeatureMoments {
+  Eigen::ArrayXd sum = Eigen::ArrayXd::Zero(kFeatureDim), sum_sq = Eigen::ArrayXd::Zero(kFeatureDim);
+  int64_t count = 0;
+  void add(const Features& f) {
+    sum += f.colwise().sum().transpose().array();
+    sum_sq += f.array().square().colwise().sum().transpose();
+    count += f.rows();
+  }
+  void merge(const FeatureMoments& o) {
+    sum += o.sum;
+    sum_sq += o.sum_sq;
+    count += o.count;
+  }
+};
+
+void prepare_output(const fs::path& out) {
+  if (fs::exists(out) && !fs::is_directory(out))
+    throw std::runtime_error(out.string() + " exists and is not a folder");
+  if (fs::exists(out) && !fs::is_empty(out)) {
+    if (!fs::exists(out / "dataset.json"))
+      throw std::runtime_error(out.string() + " is not empty and is not a moddm dataset; give an empty or new folder");
+    for (const char* dir : {"new_joints", "new_joint_vecs", "texts"}) fs::remove_all(out / dir);
+  }
+  for (const char* dir : {"new_joints", "new_joint_vecs", "texts"}) fs::create_directories(out / dir);
+}
+
+}  // namespace
+
+Joints resample_joints(const Joints& joints, double source_fps, double target_fps) {
+  if (!(source_fps > 0) || !(target_fps > 0)) throw std::invalid_argument("frame rates must be positive");
+  const int64_t n = joints.rows();
+  if (n == 0) return joints;
+  const int64_t out_frames = static_cast<int64_t>(std::floor((n - 1) * target_fps / source_fps + 1e-9)) + 1;
+  Joints out(out_frames, joints.cols());
+  for (int64_t k = 0; k < out_frames; ++k) {
+    const double t = k * source_fps / target_fps;
+    const int64_t i = std::min<int64_t>(static_cast<int64_t>(std::floor(t)), n - 1);
+    const int64_t j = std::min<int64_t>(i + 1, n - 1);
+    const double w = t - static_cast<double>(i);
+    out.row(k) = (1.0 - w) * joints.row(i) + w * joints.row(j);
+  }
+  return out;
+}
+
+std::vector<std::pair<int64_t, int64_t>> split_windows(int64_t frames, int64_t max_frames) {
+  std::vector<std::pair<int64_t, int64_t>> windows;
+  if (frames <= 0 || max_frames <= 0) return windows;
+  const int64_t count = (frames + max_frames - 1) / max_frames;
+  for (int64_t w = 0; w < count; ++w) windows.emplace_back(frames * w / count, frames * (w + 1) / count);
+  return windows;
+}
+
+std::string split_for_recording(const std::string& recording, uint64_t seed, double val_fraction,
+                                double test_fraction) {
+  const double u = static_cast<double>(fnv1a(recording, seed) >> 11) / static_cast<double>(1ull << 53);
+  if (u < test_fraction) return "test";
+  if (u < test_fraction + val_fraction) return "val";
+  return "train";
+}
+
+std::string PrepareSummary::to_text() const {
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(2);
+  s << "prepared " << clips << " clips (" << train_clips << " train, " << val_clips << " val, " << test_clips
+    << " test) from " << source_files << " source files: " << frames << " frames at 20 fps, " << hours
+    << " hours, in " << seconds << " s\n";
+  if (!skipped.empty()) {
+    // Reasons are grouped by their text before the first ':' so that "too short: 28 frames" and
+    // "too short: 31 frames" count together.
+    s << "skipped " << skipped.size() << " files:\n";
+    std::map<std::string, std::vector<const SkippedFile*>> by_reason;
+    for (const auto& skip : skipped) by_reason[skip.reason.substr(0, skip.reason.find(':'))].push_back(&skip);
+    for (const auto& [reason, files] : by_reason) {
+      s << "  " << files.size() << " x " << reason << ", e.g. " << files.front()->file << ": " << files.front()->reason
+        << '\n';
+    }
+  }
+  return s.str();
+}
+
+PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& progress) {
+  const auto start = std::chrono::steady_clock::now();
+  if (options.captions_per_clip < 1) throw std::invalid_argument("captions per clip must be at least 1");
+  if (options.val_fraction < 0 || options.test_fraction < 0 || options.val_fraction + options.test_fraction >= 1)
+    throw std::invalid_argument("val and test fractions must be non-negative and leave room for training data");
+  PrepareSummary summary;
+  const std::vector<SourceClip> sources = discover_sources(options, summary.skipped);
+  summary.source_files = static_cast<int64_t>(sources.size() + summary.skipped.size());
+  if (sources.empty())
+    throw std::runtime_error(options.source_dir + ": no usable .bvh files with captions or labels found");
+  const fs::path out(options.output_dir);
+  prepare_output(out);
+
+  std::mutex mutex;
+  std::vector<ClipRecord> records;
+  FeatureMoments moments;
+  std::atomic<size_t> next{0}, done{0};
+  std::atomic<bool> stop{false};
+
+  auto work = [&]() {
+    FeatureMoments local;
+    for (size_t index; !stop && (index = next++) < sources.size(); ++done) {
+      const SourceClip& source = sources[index];
+      std::vector<ClipRecord> produced;
+      std::vector<SkippedFile> problems;
+      try {
+        const BvhClip clip = read_bvh(source.path.string());
+        const SkeletonMapping mapping = map_skeleton(clip, options.skeleton_preset);
+        const Joints joints = resample_joints(smpl_joints(clip, mapping, detect_axes(clip)), 1.0 / clip.frame_time, kFps);
+        const std::string split =
+            split_for_recording(source.recording, options.seed, options.val_fraction, options.test_fraction);
+
+        // Labelled clips get captions generated from the labels; a captions file gives them per time range.
+        std::map<std::pair<double, double>, std::vector<std::string>> segments;
+        if (source.captions.empty()) {
+          segments[{0.0, 0.0}] = captions_for_labels(source.content, source.style,
+                                                     fnv1a(source.recording, options.seed), options.captions_per_clip);
+        }
+        for (const auto& range : source.captions) segments[{range.start_s, range.end_s}].push_back(range.caption);
+
+        std::string base = fs::path(source.recording).filename().string();
+        int segment_index = 0;
+        for (const auto& [range, captions] : segments) {
+          int64_t begin = 0, end = joints.rows();
+          if (range.second > 0) {
+            begin = std::min<int64_t>(std::llround(range.first * kFps), joints.rows());
+            end = std::min<int64_t>(std::llround(range.second * kFps) + 1, joints.rows());
+          }
+          const std::string segment_id = base + (segments.size() > 1 ? "_s" + std::to_string(segment_index++) : "");
+          // A clip of F joint frames gives F-1 feature rows.
+          if (end - begin < kMinFrames + 1) {
+            problems.push_back({source.path.string(), "too short: " + std::to_string(end - begin) +
+                                                          " frames at 20 fps (at least " +
+                                                          std::to_string(kMinFrames + 1) + " needed)"});
+            continue;
+          }
+          const auto windows = split_windows(end - begin, kMaxFrames + 1);
+          for (size_t w = 0; w < windows.size(); ++w) {
+            const auto [wb, we] = windows[w];
+            const Joints window = joints.middleRows(begin + wb, we - wb);
+            const std::string id = segment_id + (windows.size() > 1 ? "_w" + std::to_string(w) : "");
+            std::vector<std::pair<std::string, Joints>> variants{{id, window}};
+            if (options.mirror) variants.emplace_back("M" + id, mirror_joints(window));
+            for (size_t v = 0; v < variants.size(); ++v) {
+              const EncodedMotion motion = encode_motion(variants[v].second);
+              std::vector<std::string> texts = captions;
+              if (v == 1)
+                for (auto& caption : texts) caption = mirror_caption(caption);
+              write_motion(out, variants[v].first, motion, texts);
+              if (split == "train") local.add(motion.features);
+              produced.push_back({variants[v].first, split, source.recording, source.content, source.style,
+                                  begin + wb, begin + we - 1, motion.features.rows()});
+            }
+          }
+        }
+      } catch (const std::exception& e) {
+        problems.push_back({source.path.string(), e.what()});
+      }
+      std::lock_guard<std::mutex> lock(mutex);
+      records.insert(records.end(), produced.begin(), produced.end());
+      summary.skipped.insert(summary.skipped.end(), problems.begin(), problems.end());
+    }
+    std::lock_guard<std::mutex> lock(mutex);
+    moments.merge(local);
+  };
+
+  std::vector<std::thread> workers;
+  const int threads = std::max(1, options.threads);
+  for (int t = 0; t < threads; ++t) workers.emplace_back(work);
+  try {
+    while (done < sources.size()) {
+      report_progress(progress, static_cast<int64_t>(done), static_cast<int64_t>(sources.size()), "clips");
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+  } catch (...) {
+    stop = true;
+    for (auto& worker : workers) worker.join();
+    throw;
+  }
+  for (auto& worker : workers) worker.join();
+  report_progress(progress, static_cast<int64_t>(sources.size()), static_cast<int64_t>(sources.size()), "clips");
+
+  if (moments.count == 0)
+    throw std::runtime_error("no training clips were produced; see the skipped files:\n" + summary.to_text());
+
+  // Mean and std over the training split, std averaged within groups as HumanML3D's cal_mean_variance does.
+  Eigen::ArrayXd mean = moments.sum / static_cast<double>(moments.count);
+  Eigen::ArrayXd var = (moments.sum_sq / static_cast<double>(moments.count) - mean.square()).max(0.0);
+  Eigen::ArrayXd stdev = var.sqrt();
+  for (auto [b, e] : FeatureLayout::std_groups()) {
+    const double group = stdev.segment(b, e - b).mean();
+    stdev.segment(b, e - b).setConstant(std::max(group, 1e-6));
+  }
+  write_npy((out / "Mean.npy").string(), NpyArray{{kFeatureDim}, std::vector<double>(mean.data(), mean.data() + kFeatureDim)});
+  write_npy((out / "Std.npy").string(), NpyArray{{kFeatureDim}, std::vector<double>(stdev.data(), stdev.data() + kFeatureDim)});
+
+  std::sort(records.begin(), records.end(), [](const ClipRecord& a, const ClipRecord& b) { return a.id < b.id; });
+  std::map<std::string, std::vector<std::string>> splits{{"train", {}}, {"val", {}}, {"test", {}}};
+  std::vector<std::string> label_lines{"id\tsource\tcontent\tstyle\tfirst_frame\tlast_frame"};
+  for (const auto& r : records) {
+    splits[r.split].push_back(r.id);
+    label_lines.push_back(r.id + "\t" + r.recording + "\t" + r.content + "\t" + r.style + "\t" +
+                          std::to_string(r.first_frame) + "\t" + std::to_string(r.last_frame));
+    summary.frames += r.rows;
+  }
+  for (const auto& [name, ids] : splits) write_lines(out / (name + ".txt"), ids);
+  write_lines(out / "labels.tsv", label_lines);
+
+  summary.clips = static_cast<int64_t>(records.size());
+  summary.train_clips = static_cast<int64_t>(splits["train"].size());
+  summary.val_clips = static_cast<int64_t>(splits["val"].size());
+  summary.test_clips = static_cast<int64_t>(splits["test"].size());
+  summary.hours = static_cast<double>(summary.frames) / kFps / 3600.0;
+  summary.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::sort(summary.skipped.begin(), summary.skipped.end(),
+            [](const SkippedFile& a, const SkippedFile& b) { return a.file < b.file; });
+
+  nlohmann::json info{{"format", "moddm-dataset"},
+                      {"format_version", 1},
+                      {"source", fs::absolute(options.source_dir).string()},
+                      {"fps", kFps},
+                      {"mirrored", options.mirror},
+                      {"captions_per_clip", options.captions_per_clip},
+                      {"seed", options.seed},
+                      {"skeleton_preset", options.skeleton_preset},
+                      {"source_files", summary.source_files},
+                      {"clips", summary.clips},
+                      {"train_clips", summary.train_clips},
+                      {"val_clips", summary.val_clips},
+                      {"test_clips", summary.test_clips},
+                      {"frames", summary.frames},
+                      {"hours", summary.hours},
+                      {"skipped", nlohmann::json::array()}};
+  for (const auto& skip : summary.skipped) info["skipped"].push_back({{"file", skip.file}, {"reason", skip.reason}});
+  std::ofstream(out / "dataset.json") << info.dump(2) << '\n';
+  return summary;
+}
+
+}  // namespace moddm
