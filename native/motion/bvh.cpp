@@ -244,6 +244,7 @@ class BvhReader {
     if (!rest_of_line().empty()) fail("unexpected text after the frame time");
     for (int64_t f = 0; f < frames; ++f) {
       skip_blank_lines();
+      token_line_ = line_;
       if (pos_ >= text_.size())
         fail("the file ends after " + std::to_string(f) + " of " + std::to_string(frames) + " frames");
       read_frame(f, channels);
@@ -553,7 +554,7 @@ BvhAxes detect_axes(const BvhClip& clip) {
   for (int64_t f = 0; f < samples; ++f)
     for (int a = 1; a < 3; ++a) {
       double lowest = 1e300;
-      for (int j = 0; j < n; ++j) lowest = std::min(lowest, world(f, 3 * j + a));
+      for (int j = 0; j < n; ++j) lowest = std::min({lowest, world(f, 3 * j + a), ends(f, 3 * j + a)});
       rise[a].push_back(world(f, 3 * hips + a) - lowest);
     }
   auto median = [](std::vector<double> v) {
