@@ -12,11 +12,16 @@ def _leg(skeleton, side):
 
 
 def _two_bone(hip, knee, ankle_target, upper, lower):
-    """Knee position for a leg of given lengths reaching ankle_target, bending in the original knee's plane.
-    Returns (knee, reachable ankle)."""
+    """Knee position for a leg of given lengths reaching ankle_target (Y up), bending in the original knee's
+    plane. Returns (knee, reached ankle)."""
+    longest = upper + lower - 1e-6
     to_target = ankle_target - hip
+    across = np.linalg.norm(to_target[[0, 2]])
+    if np.linalg.norm(to_target) > longest and across < longest:
+        # Out of reach: lift the ankle (a few millimetres) rather than let it slide.
+        to_target[1] = -np.sqrt(longest * longest - across * across)
     distance = np.linalg.norm(to_target)
-    reach = np.clip(distance, abs(upper - lower) + 1e-6, upper + lower - 1e-6)
+    reach = np.clip(distance, abs(upper - lower) + 1e-6, longest)
     axis = to_target / max(distance, 1e-9)
     ankle = hip + axis * reach
     along = (upper * upper - lower * lower + reach * reach) / (2.0 * reach)
@@ -27,37 +32,68 @@ def _two_bone(hip, knee, ankle_target, upper, lower):
     return hip + axis * along + bend * height, ankle
 
 
+def _pivot_position(raw, turns, t, joint, ankle):
+    return raw[t, ankle] if joint == ankle else raw[t, joint] + turns[t]
+
+
+def _ease(previous, released):
+    return previous * (1.0 - released / _RELEASE_FRAMES)
+
+
 def pin_feet(joints, contacts, skeleton):
-    """joints (T, 22, 3) reference axes (Y up); contacts (T, 4). A copy with planted feet held still
-    horizontally (heel = ankle channel, toe = foot channel; the planted one is the pivot)."""
-    joints = np.array(joints, dtype=np.float64)
+    """joints (T, 22, 3) reference axes (Y up); contacts (T, 4). A copy in which a planted foot does not slide:
+    the heel (ankle channel) or else the toe (foot channel) is held horizontally where it landed, and while
+    both are down the foot keeps its orientation. Heights come from the motion; knees follow by IK."""
+    raw = np.asarray(joints, dtype=np.float64)
+    joints = raw.copy()
     contacts = np.asarray(contacts) > _THRESHOLD
     frames = joints.shape[0]
     for side, (heel_channel, toe_channel) in (("left", (0, 1)), ("right", (2, 3))):
         hip, knee, ankle, toe = _leg(skeleton, side)
-        offsets = np.zeros((frames, 3))
-        anchor, pivot, released = None, None, _RELEASE_FRAMES
+        offsets = np.zeros((frames, 3))  # added to the ankle (and so the toe)
+        turns = np.zeros((frames, 3))    # added to the ankle -> toe vector
+        pivot, anchor, flat = None, None, None
+        released = turned = _RELEASE_FRAMES
         for t in range(frames):
-            planted = ankle if contacts[t, heel_channel] else toe if contacts[t, toe_channel] else None
+            heel, toe_down = contacts[t, heel_channel], contacts[t, toe_channel]
+            foot = raw[t, toe] - raw[t, ankle]
+            if heel and toe_down:
+                if flat is None:
+                    flat = foot + (turns[t - 1] if t > 0 else 0.0)
+                turns[t], turned = flat - foot, 0
+            else:
+                flat = None
+                if turned < _RELEASE_FRAMES and t > 0:
+                    turned += 1
+                    turns[t] = _ease(turns[t - 1], turned)
+            planted = ankle if heel else toe if toe_down else None
             if planted is not None:
-                if planted != pivot or anchor is None:
-                    # Keep the offset already applied (pivot change, easing out) so the foot does not jump.
-                    current = offsets[t - 1] if t > 0 else np.zeros(3)
-                    anchor, pivot = joints[t, planted] + current, planted
-                offsets[t] = anchor - joints[t, planted]
-                offsets[t, 1] = 0.0  # hold horizontally; heights come from the motion
+                position = _pivot_position(raw, turns, t, planted, ankle)
+                if planted != pivot:
+                    previous = offsets[t - 1] if t > 0 else np.zeros(3)
+                    new_was_down = t > 0 and contacts[t - 1, heel_channel if planted == ankle else toe_channel]
+                    if new_was_down:  # heel lifts, the toe was down too: the toe stays where it was
+                        anchor = _pivot_position(raw, turns, t - 1, planted, ankle) + previous
+                    elif pivot is not None:  # heel lands while the toe is down: the toe stays put
+                        anchor = position + previous + _pivot_position(raw, turns, t - 1, pivot, ankle) \
+                            - _pivot_position(raw, turns, t, pivot, ankle)
+                    else:  # a fresh landing starts from the offset still easing out: no jump
+                        anchor = position + previous
+                    pivot = planted
+                offsets[t] = anchor - position
+                offsets[t, 1] = 0.0
                 released = 0
             else:
-                anchor, pivot = None, None
+                pivot = None
                 if released < _RELEASE_FRAMES and t > 0:
                     released += 1
-                    offsets[t] = offsets[t - 1] * (1.0 - released / _RELEASE_FRAMES)
-        moved = np.flatnonzero(np.any(offsets != 0.0, axis=1))
-        for t in moved:
-            upper = np.linalg.norm(joints[t, knee] - joints[t, hip])
-            lower = np.linalg.norm(joints[t, ankle] - joints[t, knee])
-            foot = joints[t, toe] - joints[t, ankle]
-            new_knee, new_ankle = _two_bone(joints[t, hip], joints[t, knee], joints[t, ankle] + offsets[t],
-                                            upper, lower)
-            joints[t, knee], joints[t, ankle], joints[t, toe] = new_knee, new_ankle, new_ankle + foot
+                    offsets[t] = _ease(offsets[t - 1], released)
+        for t in np.flatnonzero(np.any(offsets != 0.0, axis=1) | np.any(turns != 0.0, axis=1)):
+            upper = np.linalg.norm(raw[t, knee] - raw[t, hip])
+            lower = np.linalg.norm(raw[t, ankle] - raw[t, knee])
+            foot = raw[t, toe] - raw[t, ankle]
+            turned_foot = foot + turns[t]
+            new_knee, new_ankle = _two_bone(raw[t, hip], raw[t, knee], raw[t, ankle] + offsets[t], upper, lower)
+            joints[t, knee], joints[t, ankle] = new_knee, new_ankle
+            joints[t, toe] = new_ankle + turned_foot * (np.linalg.norm(foot) / np.linalg.norm(turned_foot))
     return joints

@@ -32,12 +32,13 @@ def continuous(quaternions):
 
 
 def resample(joints, source_fps, target_fps):
-    """Linear resampling of (T, J, 3) positions from source_fps to target_fps, same duration."""
+    """Linear resampling of (T, J, 3) positions from source_fps to target_fps (the last frame may be dropped
+    when the duration is not a whole number of target frames)."""
     if source_fps == target_fps:
         return joints
     frames = joints.shape[0]
-    count = int(round((frames - 1) * target_fps / source_fps)) + 1
-    t = np.linspace(0.0, frames - 1, count)
+    count = int(np.floor((frames - 1) * target_fps / source_fps + 1e-9)) + 1
+    t = np.arange(count) * (source_fps / target_fps)
     i = np.minimum(np.floor(t).astype(int), frames - 2)
     w = (t - i)[:, None, None]
     return joints[i] * (1.0 - w) + joints[i + 1] * w

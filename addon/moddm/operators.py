@@ -91,7 +91,7 @@ class MODDM_OT_generate(bpy.types.Operator):
         if bpy.app.background or context.window is None:
             return self.execute(context)
         try:
-            self._settings, request, self._binding, model_dir = self._prepare(context)
+            self._settings, request, _, model_dir = self._prepare(context)
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
@@ -140,12 +140,13 @@ class MODDM_OT_generate(bpy.types.Operator):
             self.report({'WARNING'} if job.cancelled else {'ERROR'}, job.error)
             return {'CANCELLED'}
         try:
-            actions = _key_all(context, self._binding, job.request, job.result,
+            binding = _target(context, self._settings)  # bound again: the rig may have changed meanwhile
+            actions = _key_all(context, binding, job.request, job.result,
                                self._settings.foot_contacts, self._settings.match_scene_fps)
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, f"{len(actions)} action(s) '{actions[0].name}'; {self._binding.report()}")
+        self.report({'INFO'}, f"{len(actions)} action(s) '{actions[0].name}'; {binding.report()}")
         return {'FINISHED'}
 
 
