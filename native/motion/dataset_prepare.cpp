@@ -49,7 +49,10 @@ uint64_t fnv1a(const std::string& s, uint64_t seed) {
     h ^= c;
     h *= 1099511628211ull;
   }
-  return h;
+  // splitmix64 finaliser: FNV-1a alone leaves the high bits of names that differ in the last character alike.
+  h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ull;
+  h = (h ^ (h >> 27)) * 0x94d049bb133111ebull;
+  return h ^ (h >> 31);
 }
 
 std::string trim(const std::string& s) {
@@ -172,7 +175,7 @@ std::vector<SourceClip> discover_sources(const PrepareOptions& options, std::vec
   if (!captions_file.empty()) {
     for (auto& [path, clip] : read_captions_file(captions_file, source)) {
       if (fs::exists(clip.path)) clips.push_back(clip);
-      else skipped.push_back({clip.path.string(), "listed in " + captions_file.string() + " but not found"});
+      else skipped.push_back({clip.path.string(), "not found: listed in " + captions_file.string()});
     }
     return clips;
   }
