@@ -64,7 +64,7 @@ def test_fbx_round_trip():
     path = export(bpy.context, obj, os.path.join(folder, "walk.fbx"), "fbx", skeleton.fps)
     reset()
     bpy.context.scene.render.fps = 20
-    bpy.ops.import_scene.fbx(filepath=path)
+    bpy.ops.import_scene.fbx(filepath=path, anim_offset=0.0)
     imported = [o for o in bpy.context.scene.objects if o.type == 'ARMATURE'][0]
     assert any(o.type == 'MESH' for o in bpy.context.scene.objects), "the mannequin is exported too"
     start, end = imported.animation_data.action.frame_range
@@ -90,9 +90,10 @@ def test_glb_timing():
     gltf = _glb_json(path)
     assert len(gltf["animations"]) == 1, [a["name"] for a in gltf["animations"]]
     inputs = {s["input"] for s in gltf["animations"][0]["samplers"]}
-    durations = {round(gltf["accessors"][i]["max"][0], 4) for i in inputs}
+    # Keys one motion frame (1/20 s) apart; Blender's frame 1 is exported at 1/fps.
+    times = {(round(gltf["accessors"][i]["min"][0], 4), round(gltf["accessors"][i]["max"][0], 4)) for i in inputs}
     counts = {gltf["accessors"][i]["count"] for i in inputs}
-    assert durations == {round((len(joints) - 1) / skeleton.fps, 4)}, durations
+    assert times == {(round(1 / skeleton.fps, 4), round(len(joints) / skeleton.fps, 4))}, times
     assert counts == {len(joints)}, counts
     assert {n["name"] for n in gltf["nodes"]} >= set(skeleton.joint_names)
 

@@ -67,7 +67,7 @@ def build_scene(joints, size, samples):
     obj = create_reference_armature(bpy.context)
     keying.key_joints(scene, RigBinding(obj, 'REFERENCE'), joints, "preview", native.Skeleton().fps)
     for child in obj.children:
-        child.data.materials.append(_material("mannequin", (0.85, 0.45, 0.15), 0.5))
+        child.data.materials.append(_material("mannequin", (0.9, 0.3, 0.06), 0.45))
     obj.hide_render = True
     _floor()
     sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", 'SUN'))
@@ -104,8 +104,8 @@ def render_strip(joints, out, frames=5, size=256, samples=16):
         for i, frame in enumerate(picks):
             scene.frame_set(int(frame))
             pelvis = obj.matrix_world @ obj.pose.bones["pelvis"].head
-            target = Vector((pelvis.x, pelvis.y, 0.85))
-            camera.location = target + Vector((2.6, -3.6, 0.9))
+            target = Vector((pelvis.x, pelvis.y, 0.8))
+            camera.location = target + Vector((1.7, -2.4, 0.45))
             camera.rotation_euler = (camera.location - target).to_track_quat('Z', 'Y').to_euler()
             scene.render.filepath = os.path.join(folder, f"tile{i}.png")
             bpy.ops.render.render(write_still=True)
