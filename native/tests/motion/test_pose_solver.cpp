@@ -6,6 +6,7 @@
 
 #include "motion/npy.h"
 #include "motion/pose_solver.h"
+#include "motion/reference_bvh.h"
 
 using namespace moddm;
 using Eigen::Quaterniond;
@@ -227,4 +228,44 @@ TEST(PoseSolver, RejectsBadInput) {
   PoseSequence pose = identity_pose(3);
   pose.root_translation.resize(2, 3);
   EXPECT_THROW(forward_kinematics(pose), std::invalid_argument);
+}
+
+TEST(ReferenceBvh, ReadsBackToTheJoints) {
+  const Joints joints = fixture_joints();
+  const std::string path = ::testing::TempDir() + "/reference_012314.bvh";
+  write_reference_bvh(path, joints, 20.0);
+  const BvhClip clip = read_bvh(path);
+  ASSERT_EQ(clip.joints.size(), static_cast<size_t>(kNumJoints));
+  EXPECT_EQ(clip.frames, joints.rows());
+  EXPECT_NEAR(clip.frame_time, 0.05, 1e-12);
+  EXPECT_EQ(clip.num_channels(), 6 + 3 * (kNumJoints - 1));
+  // The file lists joints depth-first: map them back to skeleton order by name.
+  std::array<int, kNumJoints> in_file;
+  for (int j = 0; j < kNumJoints; ++j) {
+    in_file[j] = clip.find_joint(Skeleton::joint_names()[j]);
+    ASSERT_GE(in_file[j], 0) << Skeleton::joint_names()[j];
+  }
+  for (int j = 1; j < kNumJoints; ++j) {
+    const BvhJoint& b = clip.joints[in_file[j]];
+    EXPECT_EQ(b.parent, in_file[Skeleton::parents()[j]]) << b.name;
+    EXPECT_EQ(b.channels.size(), 3u);
+    EXPECT_NEAR(b.offset.norm(), Skeleton::reference_bone_lengths()[j], 1e-9) << b.name;
+  }
+  for (int leaf : {int(LeftFoot), int(RightFoot), int(Head), int(LeftWrist), int(RightWrist)})
+    EXPECT_TRUE(clip.joints[in_file[leaf]].has_end_site) << Skeleton::joint_names()[leaf];
+  const Eigen::MatrixXd file_world = world_positions(clip);
+  Joints world(file_world.rows(), 3 * kNumJoints);
+  for (int j = 0; j < kNumJoints; ++j) world.middleCols<3>(3 * j) = file_world.middleCols<3>(3 * in_file[j]);
+  const double err = max_joint_error(world, joints);
+  std::cout << "reference BVH read back: max joint error " << err << " m\n";
+  EXPECT_LT(err, 1e-4);
+  // Unwrapped Euler angles: no channel jumps by 180 degrees or more between frames.
+  const Eigen::MatrixXd steps = (clip.motion.bottomRows(clip.frames - 1) - clip.motion.topRows(clip.frames - 1))
+                                    .rightCols(clip.num_channels() - 3).cwiseAbs();
+  EXPECT_LT(steps.maxCoeff(), 180.0);
+}
+
+TEST(ReferenceBvh, RejectsBadFps) {
+  EXPECT_THROW(reference_bvh(fixture_joints(), 0.0), std::invalid_argument);
+  EXPECT_THROW(reference_bvh(Joints::Zero(3, 60), 20.0), std::invalid_argument);
 }
