@@ -554,7 +554,8 @@ BvhAxes detect_axes(const BvhClip& clip) {
   for (int64_t f = 0; f < samples; ++f)
     for (int a = 1; a < 3; ++a) {
       double lowest = 1e300;
-      for (int j = 0; j < n; ++j) lowest = std::min({lowest, world(f, 3 * j + a), ends(f, 3 * j + a)});
+      for (int j = 0; j < n; ++j)
+        if (body[j]) lowest = std::min({lowest, world(f, 3 * j + a), ends(f, 3 * j + a)});
       rise[a].push_back(world(f, 3 * hips + a) - lowest);
     }
   auto median = [](std::vector<double> v) {
