@@ -32,6 +32,7 @@ def best_of(runs, work):
     return min(times)
 
 
+native_s = best_of(5, lambda: native.require("solve_pose")(joints, binding.rest))
 solve_s = best_of(5, lambda: keying.solve(binding, joints))
 key_s = best_of(5, lambda: keying.key_joints(scene, binding, joints, "bench", native.Skeleton().fps))
 rotations, locations = keying.solve(binding, joints)
@@ -54,7 +55,9 @@ def baseline():
 baseline_s = best_of(1, baseline)
 curves = 4 * len(rotations) + 3 * len(locations)
 print(f"bench_keying: {FRAMES} frames, {len(rotations)} bones, {curves} F-curves")
-print(f"  solve (native swing-twist + conversion): {solve_s * 1000:8.1f} ms")
-print(f"  solve + write action (foreach_set):      {key_s * 1000:8.1f} ms   (target < 100 ms)")
+print(f"  native swing-twist solve:                {native_s * 1000:8.1f} ms")
+print(f"  + conversion to bone space:              {(solve_s - native_s) * 1000:8.1f} ms")
+print(f"  + writing the action (foreach_set):      {(key_s - solve_s) * 1000:8.1f} ms")
+print(f"  = keying total:                          {key_s * 1000:8.1f} ms   (target < 100 ms)")
 print(f"  keyframe_insert per frame (baseline):    {baseline_s * 1000:8.1f} ms")
-print(f"  speed-up: {baseline_s / key_s:.1f}x")
+print(f"  speed-up over keyframe_insert: {baseline_s / key_s:.1f}x (writes alone: {baseline_s / (key_s - solve_s):.0f}x)")

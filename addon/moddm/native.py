@@ -56,10 +56,11 @@ class Skeleton:
         return max(children, key=lambda c: self.rest_positions[c, 1]) if children else None
 
     def carried_bone(self, joint):
-        """The solver's bone (indexed by child joint) whose rotation a joint-rotation rig gives `joint`:
-        the bone leaving it, or for chain ends the bone arriving at it."""
+        """The solver's bone (indexed by child joint) whose rotation a joint-rotation rig gives `joint`: the
+        bone leaving it, for chain ends the bone arriving at it, for the pelvis its own orientation (hip line
+        and spine, which keeps the hips on a rig whose pelvis geometry differs from the data's)."""
         child = self.primary_child(joint)
-        return joint if child is None else child
+        return joint if child is None or self.parents[joint] < 0 else child
 
 
 def feature_slice(name):

@@ -97,7 +97,14 @@ class RigBinding:
                 rest[j] = H3D_TO_BLENDER.T @ heads_world[j]
             else:
                 rest[j] = (rest[p] if p >= 0 else 0.0) + (ref[j] - (ref[p] if p >= 0 else 0.0)) * self.scale
-        self.rest = rest
+        # The solve needs only the rig's bone directions: give it those with the motion's (reference) bone
+        # lengths, since the native custom-rest solve loses bone directions when rest lengths differ.
+        self.rest = np.zeros_like(rest)
+        for j, p in enumerate(skeleton.parents):
+            if p >= 0:
+                direction = rest[j] - rest[p]
+                self.rest[j] = self.rest[p] + direction / np.linalg.norm(direction) * np.linalg.norm(ref[j] - ref[p])
+        self.rest += rest[0]
 
         # Bone j carries the world rotation G_j of the solver's bone leaving joint j. Its pose rotation is
         # B = m^-1 (G_a^-1 G_j) m, m = rotation (reference axes -> world -> bone rest), a = the nearest
