@@ -1,0 +1,86 @@
+// `moddm train diffusion`: trains the text-conditioned discrete diffusion on top of a model directory's VQ-VAE.
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+
+#include "cli/command.h"
+#include "training/train_diffusion.h"
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+
+void on_sigint(int) {
+  g_stop.store(true);
+  std::signal(SIGINT, SIG_DFL);  // a second Ctrl-C kills at once
+}
+
+int run(const std::vector<std::string>& argv) {
+  moddm::cli::Args args(argv, {"resume"});
+  args.allow_only({"data", "model", "iterations", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
+                   "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width",
+                   "text-layers", "steps", "dropout", "caption-drop", "aux-weight", "min-word-count"});
+  moddm::TrainDiffusionOptions o;
+  o.data_dir = args.require("data");
+  o.model_dir = args.require("model");
+  o.iterations = args.get_int("iterations", int(o.iterations));
+  o.batch = args.get_int("batch", int(o.batch));
+  o.lr = args.get_double("lr", o.lr);
+  o.warmup = args.get_int("warmup", int(o.warmup));
+  o.seed = uint64_t(args.get_int("seed", int(o.seed)));
+  o.threads = args.get_int("threads", o.threads);
+  o.resume = args.has("resume");
+  o.val_every = args.get_int("val-every", int(o.val_every));
+  o.checkpoint_every = args.get_int("checkpoint-every", int(o.checkpoint_every));
+  o.log_every = args.get_int("log-every", int(o.log_every));
+  o.val_samples = args.get_int("val-samples", int(o.val_samples));
+  o.min_word_count = args.get_int("min-word-count", o.min_word_count);
+  auto& c = o.config;
+  c.denoiser.width = args.get_int("width", int(c.denoiser.width));
+  c.denoiser.layers = args.get_int("layers", int(c.denoiser.layers));
+  c.denoiser.heads = args.get_int("heads", int(c.denoiser.heads));
+  c.denoiser.steps = args.get_int("steps", int(c.denoiser.steps));
+  c.text.width = args.get_int("text-width", int(c.text.width));
+  c.text.layers = args.get_int("text-layers", int(c.text.layers));
+  c.text.heads = c.denoiser.heads;
+  c.denoiser.dropout = c.text.dropout = args.get_double("dropout", c.denoiser.dropout);
+  c.caption_drop = args.get_double("caption-drop", c.caption_drop);
+  c.aux_weight = args.get_double("aux-weight", c.aux_weight);
+  if (o.batch <= 0 || o.iterations <= 0 || !(o.lr > 0) || o.warmup < 0)
+    throw std::invalid_argument("--iterations, --batch and --lr must be positive and --warmup >= 0");
+  o.command_line = "moddm train diffusion";
+  for (const auto& a : argv) o.command_line += " " + a;
+
+  std::fprintf(stderr, "moddm train diffusion: data %s -> model %s\n", o.data_dir.c_str(), o.model_dir.c_str());
+  std::fprintf(stderr,
+               "  iterations %lld  batch %lld  lr %g (warm-up %lld, cosine decay)  seed %llu  threads %d  "
+               "val every %lld  checkpoint every %lld%s\n",
+               (long long)o.iterations, (long long)o.batch, o.lr, (long long)o.warmup, (unsigned long long)o.seed,
+               o.threads, (long long)o.val_every, (long long)o.checkpoint_every, o.resume ? "  (resume)" : "");
+
+  moddm::ProgressBar bar("train diffusion", o.iterations);
+  o.progress = [&bar](int64_t done, int64_t, const std::string& status) {
+    bar.update(done, status);
+    return true;
+  };
+  o.log = [](const std::string& line) { std::fprintf(stderr, "\n%s\n", line.c_str()); };
+  o.stop = &g_stop;
+  std::signal(SIGINT, on_sigint);
+  moddm::TrainDiffusionResult r = moddm::train_diffusion(o);
+  std::signal(SIGINT, SIG_DFL);
+  bar.finish(r.interrupted ? "interrupted" : "done");
+  std::fprintf(stderr,
+               "step %lld, %.0f s of training (%.2f it/s); best validation at step %lld: loss %.5f (vb %.5f, "
+               "-log p(x0) %.4f)\nmodel: %s/diffusion.json\n",
+               (long long)r.step, r.seconds, r.iterations_per_second, (long long)r.best_step, r.best.loss, r.best.vb,
+               r.best.aux, o.model_dir.c_str());
+  if (r.interrupted) std::fprintf(stderr, "interrupted: continue with the same command and --resume\n");
+  return r.interrupted ? 130 : 0;
+}
+
+moddm::cli::RegisterCommand reg("train diffusion",
+                                "train the text-to-token diffusion: --data DIR --model DIR (holding a trained vqvae) "
+                                "[--iterations N] [--resume] ...",
+                                run);
+
+}  // namespace

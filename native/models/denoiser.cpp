@@ -1,0 +1,101 @@
+#include "models/denoiser.h"
+
+#include <stdexcept>
+#include <string>
+
+namespace moddm {
+
+namespace {
+
+int64_t get_int(const nlohmann::json& j, const char* key) {
+  if (!j.contains(key) || !j[key].is_number_integer())
+    throw std::runtime_error(std::string("denoiser: config field \"") + key + "\" is missing or not an integer");
+  return j[key].get<int64_t>();
+}
+
+}  // namespace
+
+void DenoiserConfig::validate() const {
+  if (num_codes < 2) throw std::invalid_argument("denoiser: needs at least 2 codes");
+  if (max_tokens < 1 || steps < 2) throw std::invalid_argument("denoiser: max_tokens must be >= 1 and steps >= 2");
+  if (width <= 0 || layers < 1 || heads <= 0 || width % heads != 0)
+    throw std::invalid_argument("denoiser: width must be a positive multiple of heads and layers >= 1, got width " +
+                                std::to_string(width) + ", heads " + std::to_string(heads) + ", layers " +
+                                std::to_string(layers));
+  if (context_width <= 0) throw std::invalid_argument("denoiser: context_width must be positive");
+  if (!(dropout >= 0.0 && dropout < 1.0)) throw std::invalid_argument("denoiser: dropout must be in [0, 1)");
+}
+
+nlohmann::json DenoiserConfig::to_json() const {
+  return {{"num_codes", num_codes}, {"max_tokens", max_tokens}, {"steps", steps},
+          {"width", width},         {"layers", layers},         {"heads", heads},
+          {"context_width", context_width}, {"dropout", dropout}};
+}
+
+DenoiserConfig DenoiserConfig::from_json(const nlohmann::json& j) {
+  DenoiserConfig c;
+  c.num_codes = get_int(j, "num_codes");
+  c.max_tokens = get_int(j, "max_tokens");
+  c.steps = get_int(j, "steps");
+  c.width = get_int(j, "width");
+  c.layers = get_int(j, "layers");
+  c.heads = get_int(j, "heads");
+  c.context_width = get_int(j, "context_width");
+  c.dropout = j.value("dropout", 0.0);
+  c.validate();
+  return c;
+}
+
+AdaLayerNormImpl::AdaLayerNormImpl(int64_t width, int64_t steps) {
+  step_ = register_module("step", torch::nn::Embedding(steps + 1, width));
+  modulation_ = register_module("modulation", torch::nn::Linear(width, 2 * width));
+  norm_ = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({width}).elementwise_affine(false)));
+}
+
+torch::Tensor AdaLayerNormImpl::forward(const torch::Tensor& x, const torch::Tensor& t) {
+  auto m = modulation_(torch::silu(step_(t))).unsqueeze(1);  // [B, 1, 2D]
+  auto parts = m.chunk(2, -1);
+  return norm_(x) * (1 + parts[0]) + parts[1];
+}
+
+DenoiserBlockImpl::DenoiserBlockImpl(const DenoiserConfig& c) {
+  norm_self_ = register_module("norm_self", AdaLayerNorm(c.width, c.steps));
+  self_attention_ = register_module("self_attention", Attention(c.width, c.heads, c.width, c.dropout));
+  norm_cross_ = register_module("norm_cross", AdaLayerNorm(c.width, c.steps));
+  cross_attention_ = register_module("cross_attention", Attention(c.width, c.heads, c.context_width, c.dropout));
+  norm_mlp_ = register_module("norm_mlp", torch::nn::LayerNorm(torch::nn::LayerNormOptions({c.width})));
+  mlp_ = register_module("mlp", feed_forward(c.width, c.dropout));
+}
+
+torch::Tensor DenoiserBlockImpl::forward(torch::Tensor x, const torch::Tensor& t, const torch::Tensor& valid,
+                                         const TextCondition& text) {
+  auto h = norm_self_(x, t);
+  x = x + self_attention_(h, h, valid);
+  x = x + cross_attention_(norm_cross_(x, t), text.features, text.valid);
+  return x + mlp_->forward(norm_mlp_(x));
+}
+
+DenoiserImpl::DenoiserImpl(const DenoiserConfig& config) : config_(config) {
+  config_.validate();
+  tokens_ = register_module("tokens", torch::nn::Embedding(config_.num_codes + 1, config_.width));
+  positions_ = register_module("positions", torch::nn::Embedding(config_.max_tokens, config_.width));
+  for (int64_t i = 0; i < config_.layers; ++i)
+    blocks_.push_back(register_module("block" + std::to_string(i), DenoiserBlock(config_)));
+  final_norm_ = register_module("final_norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({config_.width})));
+  head_ = register_module("head", torch::nn::Linear(config_.width, config_.num_codes));
+}
+
+torch::Tensor DenoiserImpl::forward(const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& valid,
+                                    const TextCondition& text) {
+  if (x_t.dim() != 2 || x_t.sizes() != valid.sizes()) throw std::invalid_argument("denoiser: x_t and valid must be [B, L]");
+  if (x_t.size(1) > config_.max_tokens)
+    throw std::invalid_argument("denoiser: at most " + std::to_string(config_.max_tokens) + " tokens, got " +
+                                std::to_string(x_t.size(1)));
+  if (t.dim() != 1 || t.size(0) != x_t.size(0) || text.batch() != x_t.size(0))
+    throw std::invalid_argument("denoiser: steps [B] and text condition must match the token batch");
+  auto x = tokens_(x_t) + positions_(torch::arange(x_t.size(1), torch::kLong)).unsqueeze(0);
+  for (auto& block : blocks_) x = block(x, t, valid, text);
+  return head_(final_norm_(x));
+}
+
+}  // namespace moddm

@@ -1,0 +1,149 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "models/motion_generator.h"
+#include "motion/npy.h"
+#include "training/train_diffusion.h"
+
+namespace fs = std::filesystem;
+
+namespace moddm {
+namespace {
+
+// A tiny prepared dataset (HumanML3D layout) whose two captions describe two distinct motions, and a tiny
+// VQ-VAE with an initialised codebook next to it.
+struct TinySetup {
+  fs::path root, data, model;
+  TinySetup() {
+    root = fs::temp_directory_path() / ("moddm_diffusion_" + std::to_string(::getpid()) + "_" +
+                                        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(root);
+    data = root / "data";
+    model = root / "model";
+    fs::create_directories(data / "new_joint_vecs");
+    fs::create_directories(data / "texts");
+    std::mt19937 rng(5);
+    std::normal_distribution<float> noise(0.0f, 0.05f);
+    std::ofstream train(data / "train.txt"), val(data / "val.txt");
+    for (int i = 0; i < 24; ++i) {
+      const int kind = i % 2, frames = 48 + 4 * (i % 5);
+      std::vector<float> f(size_t(frames) * kFeatureDim);
+      for (int r = 0; r < frames; ++r)
+        for (int d = 0; d < kFeatureDim; ++d)
+          f[size_t(r) * kFeatureDim + d] = (kind ? std::sin(0.3f * r + d) : -1.0f + 0.01f * d) + noise(rng);
+      const std::string id = "clip" + std::to_string(i);
+      write_npy((data / "new_joint_vecs" / (id + ".npy")).string(), {frames, kFeatureDim}, f.data());
+      std::ofstream((data / "texts" / (id + ".txt")).string())
+          << (kind ? "a person jumps up#a/DET person/NOUN jump/VERB up/ADV#0.0#0.0\n"
+                   : "a person walks slowly#a/DET person/NOUN walk/VERB slowly/ADV#0.0#0.0\n");
+      (i < 20 ? train : val) << id << "\n";
+    }
+    std::vector<float> mean(kFeatureDim, 0.0f), std(kFeatureDim, 1.0f);
+    write_npy((data / "Mean.npy").string(), {kFeatureDim}, mean.data());
+    write_npy((data / "Std.npy").string(), {kFeatureDim}, std.data());
+    VqConfig c;
+    c.width = 16;
+    c.code_dim = 8;
+    c.codebook_size = 16;
+    c.res_depth = 1;
+    torch::manual_seed(3);
+    VqVae vq(c);
+    vq->quantizer()->initialise(torch::randn({64, 8}));
+    save_vqvae(model.string(), vq, torch::zeros({kFeatureDim}), torch::ones({kFeatureDim}), {{"note", "test"}});
+  }
+  ~TinySetup() { fs::remove_all(root); }
+
+  TrainDiffusionOptions options(int64_t iterations) const {
+    TrainDiffusionOptions o;
+    o.data_dir = data.string();
+    o.model_dir = model.string();
+    o.iterations = iterations;
+    o.batch = 16;
+    o.lr = 2e-3;
+    o.warmup = 5;
+    o.val_every = 20;
+    o.checkpoint_every = 20;
+    o.log_every = 10;
+    o.val_samples = 64;
+    o.config.denoiser.width = 32;
+    o.config.denoiser.layers = 1;
+    o.config.denoiser.heads = 2;
+    o.config.denoiser.steps = 20;
+    o.config.text.width = 32;
+    o.config.text.layers = 1;
+    o.config.text.heads = 2;
+    o.config.denoiser.dropout = o.config.text.dropout = 0.0;
+    return o;
+  }
+};
+
+std::vector<double> validation_losses(const fs::path& csv) {
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  std::vector<double> out;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cols;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) cols.push_back(c);
+    if (cols.size() > 5 && !cols[5].empty()) out.push_back(std::stod(cols[5]));
+  }
+  return out;
+}
+
+TEST(TrainDiffusion, ShortRunLowersTheLossAndWritesAModel) {
+  TinySetup s;
+  TrainDiffusionResult r = train_diffusion(s.options(120));
+  EXPECT_EQ(r.step, 120);
+  auto val = validation_losses(s.model / kDiffusionTrainLog);
+  ASSERT_GE(val.size(), 3u);
+  EXPECT_LT(val.back(), 0.8 * val.front());
+  ASSERT_TRUE(fs::exists(s.model / kDiffusionManifest));
+  ASSERT_TRUE(fs::exists(s.model / "tokens_train.json"));
+
+  auto generator = MotionGenerator::load(s.model.string());
+  EXPECT_TRUE(generator->vocabulary().contains("jumps"));
+  GenerationRequest req;
+  req.prompt = "a person jumps up";
+  req.seconds = 2.4;
+  req.count = 2;
+  req.sampling.steps = 10;
+  auto out = generator->generate(req);
+  EXPECT_EQ(out.features.sizes(), (std::vector<int64_t>{2, 48, kFeatureDim}));
+  EXPECT_EQ(out.tokens.size(1), 12);
+  EXPECT_THROW(
+      {
+        req.seconds = 30;
+        generator->generate(req);
+      },
+      std::invalid_argument);
+}
+
+TEST(TrainDiffusion, ResumeContinuesFromTheCheckpoint) {
+  TinySetup s;
+  auto o = s.options(20);
+  train_diffusion(o);
+  o.iterations = 40;
+  o.resume = true;
+  TrainDiffusionResult r = train_diffusion(o);
+  EXPECT_EQ(r.step, 40);
+  auto val = validation_losses(s.model / kDiffusionTrainLog);
+  EXPECT_EQ(val.size(), 2u);  // one row per validation, none duplicated by the resume
+}
+
+TEST(TrainDiffusion, RejectsAModelDirectoryWithoutVqVae) {
+  TinySetup s;
+  auto o = s.options(10);
+  o.model_dir = (s.root / "empty").string();
+  EXPECT_THROW(train_diffusion(o), std::runtime_error);
+  o = s.options(10);
+  o.data_dir = (s.root / "missing").string();
+  EXPECT_THROW(train_diffusion(o), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace moddm

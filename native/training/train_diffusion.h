@@ -1,0 +1,103 @@
+// Training loop of the text-conditioned discrete diffusion (the MoDDM second stage): the dataset is tokenised
+// once with the model directory's VQ-VAE (cached next to it), the vocabulary is built from the training
+// captions, and the text encoder + denoiser are trained with VQ-Diffusion's objective (importance-sampled steps,
+// KL + auxiliary loss), caption dropout for classifier-free guidance, AdamW with warm-up and cosine decay,
+// periodic validation, CSV log, resumable checkpoints; the best-validation weights are kept as the model.
+#pragma once
+#include <atomic>
+#include <cstdint>
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "models/motion_generator.h"
+#include "motion/progress.h"
+#include "training/motion_dataset.h"
+
+namespace moddm {
+
+// A clip's tokens with its captions.
+struct TokenClip {
+  std::string id;
+  std::vector<int64_t> tokens;
+  std::vector<Caption> captions;
+};
+
+// Encodes every clip of `dataset` with `tokenizer`, reusing cache_path when it was written for the same clips
+// and the same VQ-VAE weights (and rewriting it otherwise). An empty cache_path disables caching.
+std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const MotionDataset& dataset,
+                                        const std::string& cache_path, const ProgressFn& progress = {});
+
+// One training example: a caption and the token range it describes.
+struct TokenSegment {
+  size_t clip = 0;
+  int64_t begin = 0, end = 0;
+  std::vector<int64_t> word_ids;
+};
+
+// Every (clip, caption) pair with at least min_tokens tokens; captions with a start/end use that part.
+std::vector<TokenSegment> make_segments(const std::vector<TokenClip>& clips, const Vocabulary& vocabulary,
+                                        int64_t fps, int64_t frames_per_token, int64_t min_tokens);
+
+// A padded batch: tokens [B, L] (padding = [MASK]), valid [B, L], word ids per row.
+struct TokenBatch {
+  torch::Tensor tokens, valid;
+  std::vector<std::vector<int64_t>> word_ids;
+};
+// Segments longer than max_tokens are cropped at a random offset.
+TokenBatch make_batch(const std::vector<TokenClip>& clips, const std::vector<const TokenSegment*>& segments,
+                      int64_t max_tokens, int64_t mask_index, std::mt19937_64& rng);
+
+struct TrainDiffusionOptions {
+  std::string data_dir, model_dir;  // model_dir must hold a trained vqvae
+  DiffusionConfig config;           // text.vocab_size is set from the built vocabulary
+  int min_word_count = 1;
+  int64_t iterations = 6000;
+  int64_t batch = 64;
+  double lr = 4e-4;
+  int64_t warmup = 300;
+  double final_lr_fraction = 0.05;
+  double weight_decay = 0.01;
+  double clip_grad_norm = 1.0;
+  uint64_t seed = 1234;
+  int threads = 1;
+  bool resume = false;
+  int64_t val_every = 500;
+  int64_t checkpoint_every = 500;
+  int64_t log_every = 50;
+  int64_t val_samples = 512;  // validation (segment, step) pairs, fixed across the run
+  std::string command_line;
+  ProgressFn progress;
+  std::function<void(const std::string&)> log;
+  const std::atomic<bool>* stop = nullptr;
+};
+
+struct DiffusionValidation {
+  double loss = 0, vb = 0, aux = 0;  // per token; vb averaged over uniformly spread steps
+  int64_t samples = 0;
+  nlohmann::json to_json() const;
+};
+
+struct TrainDiffusionResult {
+  int64_t step = 0;
+  bool interrupted = false;
+  double seconds = 0;
+  double iterations_per_second = 0;
+  int64_t best_step = -1;
+  DiffusionValidation best, last;
+  double last_train_loss = 0;
+};
+
+// Validation loss with uniformly spread steps and fixed noise (seed), dropout off, captions kept.
+DiffusionValidation validate_diffusion(MotionDiffusion& model, const MaskAndReplaceSchedule& schedule,
+                                       const std::vector<TokenClip>& clips, const std::vector<TokenSegment>& segments,
+                                       int64_t samples, int64_t batch, uint64_t seed);
+
+TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& options);
+
+inline constexpr const char* kDiffusionCheckpoint = "diffusion_checkpoint.pt";
+inline constexpr const char* kDiffusionTrainLog = "train_diffusion.csv";
+
+}  // namespace moddm
