@@ -51,6 +51,8 @@ def test_empty_prompt():
     keyed_rig()
     bpy.context.scene.moddm.prompt = "   "
     expect_report(bpy.ops.moddm.generate, "prompt is empty")
+    # Invoked as from the panel's button (in background mode it runs synchronously).
+    expect_report(lambda: bpy.ops.moddm.generate('INVOKE_DEFAULT'), "prompt is empty")
 
 
 def test_zero_duration():

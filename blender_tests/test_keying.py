@@ -205,6 +205,29 @@ def test_retarget_mixamo_rig():
     assert np.abs(pelvis - target[:, 0] * binding.scale).max() < 1e-3 and abs(binding.scale - 1.15) < 1e-3
 
 
+def test_preset_mappings():
+    from moddm.retarget import find_mapping
+    rigify = ["root", "DEF-spine", "DEF-spine.001", "DEF-spine.002", "DEF-spine.003", "DEF-spine.004",
+              "DEF-spine.005", "DEF-spine.006"] + [f"DEF-{b}.{s}" for s in "LR" for b in
+                                                    ("thigh", "shin", "foot", "toe", "shoulder", "upper_arm",
+                                                     "forearm", "hand")]
+    unreal = ["root", "pelvis", "spine_01", "spine_02", "spine_03", "neck_01", "head"] + \
+        [f"{b}_{s}" for s in "lr" for b in ("thigh", "calf", "foot", "ball", "clavicle", "upperarm", "lowerarm", "hand")]
+    mixamo = ["mixamorig1:" + b for b in ("Hips", "Spine", "Spine1", "Spine2", "Neck", "Head")] + \
+        ["mixamorig1:" + s + b for s in ("Left", "Right") for b in ("UpLeg", "Leg", "Foot", "ToeBase", "Shoulder",
+                                                                    "Arm", "ForeArm", "Hand")]
+    org = [b.replace("DEF-", "ORG-") for b in rigify if b != "DEF-spine.006"]
+    for names, preset, unmapped in ((rigify, "RIGIFY", []), (unreal, "UNREAL", []), (mixamo, "MIXAMO", []),
+                                    (org, "RIGIFY", ["head"]), (skeleton.joint_names, "REFERENCE", [])):
+        mapping, used, missing = find_mapping(names, 'AUTO', skeleton)
+        assert used == preset and missing == unmapped, (preset, used, missing)
+        assert len(set(mapping.values())) == len(mapping)
+    mapping, _, _ = find_mapping(rigify, 'RIGIFY', skeleton)
+    assert mapping[0] == "DEF-spine" and mapping[skeleton.joint_names.index("left_wrist")] == "DEF-hand.L"
+    mapping, _, _ = find_mapping(unreal, 'UNREAL', skeleton)
+    assert mapping[skeleton.joint_names.index("right_knee")] == "calf_r"
+
+
 def test_generated_motion_keys_reproduce_joints():
     request = generation.Request("a person walks forward and turns around", seconds=4.0, steps=20, seed=3)
     features = generation.generate(request, generation.resolve_model_dir())[0]
@@ -220,7 +243,8 @@ def test_generated_motion_keys_reproduce_joints():
 
 suite = Suite("test_keying")
 for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_existing_action_preserved,
-             test_resample_to_scene_rate, test_foot_contacts_pin_planted_feet, test_retarget_mixamo_rig):
+             test_resample_to_scene_rate, test_foot_contacts_pin_planted_feet, test_retarget_mixamo_rig,
+             test_preset_mappings):
     suite.run(test)
 model_dir = generation.default_model_dir()
 if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
