@@ -12,8 +12,7 @@ FIXTURE = os.path.join(SOURCE_DIR, "..", "shared", "fixtures", "humanml3d", "012
 sys.path.insert(0, os.path.join(SOURCE_DIR, "addon"))
 
 addon_utils.enable("moddm", default_set=True)
-import moddm  # noqa: E402
-from moddm import native  # noqa: E402
+from moddm import native  # noqa: E402,F401  (re-exported to the tests)
 
 
 def fixture_features():

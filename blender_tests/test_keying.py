@@ -8,7 +8,7 @@ import numpy as np  # noqa: E402
 from harness import Suite, fixture_features, native, world_heads  # noqa: E402
 from mathutils import Matrix, Vector  # noqa: E402
 
-from moddm import contacts, generation, keying  # noqa: E402
+from moddm import contacts, generation  # noqa: E402
 from moddm.armature import create_reference_armature, rest_heads  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
 

@@ -12,7 +12,7 @@ bl_info = {
 
 import bpy
 
-from . import armature, contacts, export, generation, keying, native, operators, panel, preferences, properties, retarget  # noqa: E402,F401
+from . import operators, panel, preferences, properties
 
 _modules = (properties, preferences, operators, panel)
 

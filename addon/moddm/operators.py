@@ -4,7 +4,7 @@ import time
 
 import bpy
 
-from . import generation, preferences
+from . import generation, keying, native, preferences
 from .armature import create_reference_armature
 from .native import ModdmError
 from .retarget import RigBinding
@@ -29,7 +29,7 @@ def _key_all(context, binding, request, motions, foot_contacts, match_scene_fps)
                for i, features in enumerate(motions)]
     # Each variation assigned in turn; the first one stays on the rig, the rest are kept by fake users.
     binding.object.animation_data.action = actions[0]
-    if generation.keying.SLOTTED_ACTIONS:
+    if keying.SLOTTED_ACTIONS:
         binding.object.animation_data.action_slot = actions[0].slots[0]
     return actions
 
@@ -66,7 +66,7 @@ class MODDM_OT_generate(bpy.types.Operator):
         request = _request(settings)
         binding = _target(context, settings)
         model_dir = generation.resolve_model_dir(preferences.model_dir(context))
-        generation.native.require("Generator")
+        native.require("Generator")
         return settings, request, binding, model_dir
 
     def execute(self, context):

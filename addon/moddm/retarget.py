@@ -43,8 +43,8 @@ def find_mapping(bone_names, preset, skeleton):
     presets = _load_presets()
     presets["REFERENCE"] = {name: name for name in skeleton.joint_names}
     if preset == 'AUTO':
-        scored = [(len(find_mapping(bone_names, key, skeleton)[0]), key) for key in ("REFERENCE", "MIXAMO", "RIGIFY", "UNREAL")]
-        preset = max(scored, key=lambda s: s[0])[1]
+        keys = ("REFERENCE", "MIXAMO", "RIGIFY", "UNREAL")
+        preset = max(keys, key=lambda key: len(find_mapping(bone_names, key, skeleton)[0]))
     if preset not in presets:
         raise ModdmError(f"unknown rig preset '{preset}'; use one of {', '.join(p[0] for p in PRESETS)}")
     table = presets[preset]
