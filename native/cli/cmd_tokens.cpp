@@ -1,0 +1,136 @@
+// `moddm tokens encode|decode|export`: motion features <-> VQ-VAE tokens, and fp16 model export.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "cli/command.h"
+#include "models/torch_runtime.h"
+#include "models/vqvae.h"
+#include "motion/feature_codec.h"
+#include "motion/npy.h"
+#include "training/train_vq.h"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+std::vector<int64_t> read_tokens(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("cannot read " + path);
+  std::vector<int64_t> tokens;
+  if (ends_with(path, ".json")) {
+    nlohmann::json j;
+    try {
+      in >> j;
+    } catch (const nlohmann::json::exception& e) {
+      throw std::runtime_error(path + " is not valid JSON: " + e.what());
+    }
+    const nlohmann::json& list = j.is_object() ? j.value("tokens", nlohmann::json()) : j;
+    if (!list.is_array()) throw std::runtime_error(path + ": expected {\"tokens\": [...]} or a JSON array");
+    for (const auto& t : list) {
+      if (!t.is_number_integer()) throw std::runtime_error(path + ": tokens must be integers");
+      tokens.push_back(t.get<int64_t>());
+    }
+  } else {
+    std::string word;
+    while (in >> word) {
+      try {
+        size_t used = 0;
+        tokens.push_back(std::stoll(word, &used));
+        if (used != word.size()) throw std::invalid_argument("");
+      } catch (const std::logic_error&) {
+        throw std::runtime_error(path + ": '" + word + "' is not a token index (whole numbers separated by spaces)");
+      }
+    }
+  }
+  if (tokens.empty()) throw std::runtime_error(path + " holds no tokens");
+  return tokens;
+}
+
+int encode(const std::vector<std::string>& argv) {
+  moddm::cli::Args args(argv);
+  args.allow_only({"model", "threads"});
+  if (args.positional().size() != 2)
+    throw std::invalid_argument("usage: moddm tokens encode --model DIR in.npy out.txt|out.json");
+  moddm::configure_torch_threads(args.get_int("threads", 2));
+  auto tokenizer = moddm::MotionTokenizer::load(args.require("model"));
+  const std::string& in = args.positional()[0];
+  const std::string& out = args.positional()[1];
+  moddm::Features features = moddm::features_from_npy(moddm::read_npy(in));
+  std::vector<int64_t> tokens = tokenizer.encode(features);
+  std::ofstream o(out);
+  if (!o) throw std::runtime_error("cannot write " + out);
+  if (ends_with(out, ".json")) {
+    o << nlohmann::json{{"tokens", tokens},
+                        {"frames", tokens.size() * tokenizer.config().frames_per_token()},
+                        {"codebook_size", tokenizer.codebook_size()}}
+             .dump()
+      << "\n";
+  } else {
+    for (size_t i = 0; i < tokens.size(); ++i) o << (i ? " " : "") << tokens[i];
+    o << "\n";
+  }
+  std::fprintf(stderr, "%lld frames -> %zu tokens -> %s\n", static_cast<long long>(features.rows()),
+               tokens.size(), out.c_str());
+  return 0;
+}
+
+int decode(const std::vector<std::string>& argv) {
+  moddm::cli::Args args(argv);
+  args.allow_only({"model", "joints", "threads"});
+  if (args.positional().size() != 2)
+    throw std::invalid_argument("usage: moddm tokens decode --model DIR tokens.txt|json out.npy [--joints j.npy]");
+  moddm::configure_torch_threads(args.get_int("threads", 2));
+  auto tokenizer = moddm::MotionTokenizer::load(args.require("model"));
+  std::vector<int64_t> tokens = read_tokens(args.positional()[0]);
+  for (int64_t t : tokens)
+    if (t < 0 || t >= tokenizer.codebook_size())
+      throw std::runtime_error("token " + std::to_string(t) + " is outside the model's codebook [0, " +
+                               std::to_string(tokenizer.codebook_size()) + ")");
+  moddm::Features features = tokenizer.decode(tokens);
+  moddm::write_npy(args.positional()[1], moddm::features_to_npy(features));
+  if (args.has("joints"))
+    moddm::write_npy(args.get("joints", ""), moddm::joints_to_npy(moddm::features_to_joints(features)));
+  std::fprintf(stderr, "%zu tokens -> %lld frames -> %s\n", tokens.size(), static_cast<long long>(features.rows()),
+               args.positional()[1].c_str());
+  return 0;
+}
+
+// Copies a model, optionally with fp16 weights; with --data, reports the validation MPJPE of both.
+int export_model(const std::vector<std::string>& argv) {
+  moddm::cli::Args args(argv, {"half"});
+  args.allow_only({"model", "out", "half", "data", "threads"});
+  moddm::configure_torch_threads(args.get_int("threads", 2));
+  const std::string src = args.require("model"), dst = args.require("out");
+  if (fs::weakly_canonical(src) == fs::weakly_canonical(dst))
+    throw std::invalid_argument("--out must differ from --model");
+  auto tokenizer = moddm::MotionTokenizer::load(src);
+  const bool half = args.has("half");
+  nlohmann::json summary = tokenizer.manifest().value("training", nlohmann::json::object());
+  moddm::save_vqvae(dst, tokenizer.model(), tokenizer.mean(), tokenizer.std(), summary, half);
+  std::fprintf(stderr, "wrote %s (%s weights, %.1f MB)\n", dst.c_str(), half ? "float16" : "float32",
+               fs::file_size(fs::path(dst) / moddm::kVqWeights) / 1e6);
+  if (args.has("data")) {
+    moddm::MotionDatasetOptions options;
+    options.captions = false;
+    auto val = moddm::MotionDataset::load(args.get("data", ""), "val", options);
+    auto exported = moddm::MotionTokenizer::load(dst);
+    auto a = moddm::validate_vq(tokenizer.model(), val), b = moddm::validate_vq(exported.model(), val);
+    std::fprintf(stderr, "validation MPJPE: original %.3f mm, exported %.3f mm (change %+.3f mm)\n", a.mpjpe_mm,
+                 b.mpjpe_mm, b.mpjpe_mm - a.mpjpe_mm);
+  }
+  return 0;
+}
+
+moddm::cli::RegisterCommand reg_encode("tokens encode", "motion features (.npy) -> tokens (.txt/.json)", encode);
+moddm::cli::RegisterCommand reg_decode("tokens decode", "tokens -> features (.npy) [--joints joints.npy]", decode);
+moddm::cli::RegisterCommand reg_export("tokens export", "copy a tokenizer model, --half for fp16 weights",
+                                       export_model);
+
+}  // namespace

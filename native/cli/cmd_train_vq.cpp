@@ -1,0 +1,81 @@
+// `moddm train vq`: trains the motion tokenizer on a prepared dataset directory.
+#include <atomic>
+#include <csignal>
+#include <cstdio>
+#include <optional>
+
+#include "cli/command.h"
+#include "training/train_vq.h"
+
+namespace {
+
+std::atomic<bool> g_stop{false};
+
+void on_sigint(int) {
+  g_stop.store(true);
+  std::signal(SIGINT, SIG_DFL);  // a second Ctrl-C kills at once
+}
+
+int run(const std::vector<std::string>& argv) {
+  moddm::cli::Args args(argv, {"resume"});
+  args.allow_only({"data", "model", "iterations", "batch", "window", "width", "code-dim", "codes", "lr", "warmup",
+                   "seed", "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips"});
+  moddm::TrainVqOptions o;
+  o.data_dir = args.require("data");
+  o.model_dir = args.require("model");
+  o.iterations = args.get_int("iterations", static_cast<int>(o.iterations));
+  o.batch = args.get_int("batch", static_cast<int>(o.batch));
+  o.window = args.get_int("window", static_cast<int>(o.window));
+  o.config.width = args.get_int("width", static_cast<int>(o.config.width));
+  o.config.code_dim = args.get_int("code-dim", static_cast<int>(o.config.code_dim));
+  o.config.codebook_size = args.get_int("codes", static_cast<int>(o.config.codebook_size));
+  o.lr = args.get_double("lr", o.lr);
+  o.warmup = args.get_int("warmup", static_cast<int>(o.warmup));
+  o.seed = static_cast<uint64_t>(args.get_int("seed", static_cast<int>(o.seed)));
+  o.threads = args.get_int("threads", o.threads);
+  o.resume = args.has("resume");
+  o.val_every = args.get_int("val-every", static_cast<int>(o.val_every));
+  o.checkpoint_every = args.get_int("checkpoint-every", static_cast<int>(o.checkpoint_every));
+  o.log_every = args.get_int("log-every", static_cast<int>(o.log_every));
+  o.max_val_clips = args.get_int("val-clips", 0);
+  o.config.validate();
+  if (o.batch <= 0 || o.window <= 0 || o.iterations <= 0 || o.lr <= 0)
+    throw std::invalid_argument("--iterations, --batch, --window and --lr must be positive");
+  o.command_line = "moddm train vq";
+  for (const auto& a : argv) o.command_line += " " + a;
+
+  std::fprintf(stderr, "moddm train vq: data %s -> model %s\n", o.data_dir.c_str(), o.model_dir.c_str());
+  std::fprintf(stderr, "  config %s\n", o.config.to_json().dump().c_str());
+  std::fprintf(stderr,
+               "  iterations %lld  batch %lld x %lld frames  lr %g (warm-up %lld, cosine decay)  seed %llu  "
+               "threads %d  val every %lld  checkpoint every %lld%s\n",
+               static_cast<long long>(o.iterations), static_cast<long long>(o.batch),
+               static_cast<long long>(o.window), o.lr, static_cast<long long>(o.warmup),
+               static_cast<unsigned long long>(o.seed), o.threads, static_cast<long long>(o.val_every),
+               static_cast<long long>(o.checkpoint_every), o.resume ? "  (resume)" : "");
+
+  // Created on the first step: a resumed run's bar counts only the steps still to do, so it/s and ETA are right.
+  std::optional<moddm::ProgressBar> bar;
+  o.progress = [&bar](int64_t done, int64_t total, const std::string& status) {
+    if (!bar) bar.emplace("train vq", total);
+    bar->update(done, status);
+    return true;
+  };
+  o.log = [](const std::string& line) { std::fprintf(stderr, "\n%s\n", line.c_str()); };
+  o.stop = &g_stop;
+  std::signal(SIGINT, on_sigint);
+  moddm::TrainVqResult r = moddm::train_vq(o);
+  std::signal(SIGINT, SIG_DFL);
+  if (bar) bar->finish(r.interrupted ? "interrupted" : "done");
+  std::fprintf(stderr, "step %lld, %.0f s of training; best validation at step %lld: MPJPE %.1f mm, "
+               "reconstruction %.4f, codebook usage %.1f%%, perplexity %.1f\nmodel: %s/vqvae.json\n",
+               static_cast<long long>(r.step), r.seconds, static_cast<long long>(r.best_step), r.best.mpjpe_mm,
+               r.best.reconstruction, 100 * r.best.usage, r.best.perplexity, o.model_dir.c_str());
+  return r.interrupted ? 130 : 0;
+}
+
+moddm::cli::RegisterCommand reg("train vq",
+                                "train the motion tokenizer (VQ-VAE): --data DIR --model DIR [--iterations N] ...",
+                                run);
+
+}  // namespace

@@ -1,0 +1,155 @@
+#include "models/model_file.h"
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+
+namespace fs = std::filesystem;
+
+namespace moddm::model_file {
+namespace {
+
+std::string shape_string(const torch::Tensor& t) {
+  std::string s = "(";
+  for (int64_t i = 0; i < t.dim(); ++i) s += (i ? ", " : "") + std::to_string(t.size(i));
+  return s + ")";
+}
+
+std::string temporary_path(const std::string& path) { return path + ".tmp"; }
+
+void rename_into_place(const std::string& tmp, const std::string& path) {
+  std::error_code ec;
+  fs::rename(tmp, path, ec);
+  if (ec) throw std::runtime_error("cannot move " + tmp + " to " + path + ": " + ec.message());
+}
+
+}  // namespace
+
+nlohmann::json read_manifest(const std::string& dir, const std::string& file, const std::string& expected_format,
+                             int supported_version) {
+  std::string path = (fs::path(dir) / file).string();
+  std::ifstream in(path);
+  if (!in)
+    throw std::runtime_error("no model manifest " + path + "; pass the directory that a training run wrote");
+  nlohmann::json j;
+  try {
+    in >> j;
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(path + " is not valid JSON (" + e.what() + "); the file is damaged: re-export it");
+  }
+  if (!j.is_object() || !j.contains("format") || !j["format"].is_string())
+    throw std::runtime_error(path + " has no \"format\" field; it is not a moddm model manifest");
+  std::string format = j["format"];
+  if (format != expected_format)
+    throw std::runtime_error(path + " is a '" + format + "' file, expected '" + expected_format +
+                             "'; pass the directory of the right model");
+  if (!j.contains("format_version") || !j["format_version"].is_number_integer())
+    throw std::runtime_error(path + " has no integer \"format_version\"");
+  int version = j["format_version"];
+  if (version < supported_version)
+    throw std::runtime_error(path + " has format_version " + std::to_string(version) + ", older than the " +
+                             std::to_string(supported_version) + " this build reads; retrain or convert the model");
+  if (version > supported_version)
+    throw std::runtime_error(path + " has format_version " + std::to_string(version) + ", newer than the " +
+                             std::to_string(supported_version) + " this build reads; update moddm");
+  return j;
+}
+
+void write_text_atomic(const std::string& path, const std::string& text) {
+  std::string tmp = temporary_path(path);
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw std::runtime_error("cannot write " + tmp);
+    out << text;
+    out.flush();
+    if (!out) throw std::runtime_error("failed writing " + tmp + " (disk full?)");
+  }
+  rename_into_place(tmp, path);
+}
+
+void write_manifest(const std::string& dir, const std::string& file, const nlohmann::json& manifest) {
+  fs::create_directories(dir);
+  write_text_atomic((fs::path(dir) / file).string(), manifest.dump(2) + "\n");
+}
+
+void save_tensors(const std::string& path, const TensorMap& tensors) {
+  torch::serialize::OutputArchive archive;
+  for (const auto& [name, t] : tensors) archive.write(name, t.detach().contiguous());
+  std::string tmp = temporary_path(path);
+  try {
+    archive.save_to(tmp);
+  } catch (const c10::Error& e) {
+    throw std::runtime_error("cannot write weights to " + tmp + ": " + e.what_without_backtrace());
+  }
+  rename_into_place(tmp, path);
+}
+
+TensorMap load_tensors(const std::string& path) {
+  if (!fs::exists(path)) throw std::runtime_error("missing weight file " + path);
+  TensorMap out;
+  try {
+    torch::serialize::InputArchive archive;
+    archive.load_from(path);
+    for (const std::string& key : archive.keys()) {
+      torch::Tensor t;
+      archive.read(key, t);
+      out[key] = t;
+    }
+  } catch (const c10::Error& e) {
+    throw std::runtime_error("weight file " + path + " is truncated or corrupt (" +
+                             std::string(e.what_without_backtrace()).substr(0, 200) +
+                             "); copy the model again or re-export it");
+  }
+  return out;
+}
+
+void check_shapes(const TensorMap& loaded, const TensorMap& expected, const std::string& path) {
+  for (const auto& [name, t] : expected) {
+    auto it = loaded.find(name);
+    if (it == loaded.end())
+      throw std::runtime_error(path + " lacks tensor '" + name + "'; the weights do not belong to this model");
+    if (!it->second.sizes().equals(t.sizes()))
+      throw std::runtime_error(path + ": tensor '" + name + "' has shape " + shape_string(it->second) +
+                               " but the manifest's config needs " + shape_string(t) +
+                               "; the weights and manifest do not match: copy both files from the same run");
+  }
+  for (const auto& [name, t] : loaded)
+    if (!expected.count(name))
+      throw std::runtime_error(path + " holds unexpected tensor '" + name +
+                               "'; the weights do not belong to this model");
+}
+
+TensorMap module_tensors(const torch::nn::Module& module) {
+  TensorMap out;
+  for (const auto& p : module.named_parameters(true)) out[p.key()] = p.value();
+  for (const auto& b : module.named_buffers(true)) out[b.key()] = b.value();
+  return out;
+}
+
+void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, const std::string& path) {
+  TensorMap target = module_tensors(module);
+  check_shapes(tensors, target, path);
+  torch::NoGradGuard no_grad;
+  for (auto& [name, t] : target) t.copy_(tensors.at(name).to(t.scalar_type()));
+}
+
+nlohmann::json tensor_to_json(const torch::Tensor& t) {
+  torch::Tensor c = t.detach().to(torch::kFloat64).contiguous().view(-1);
+  const double* p = c.data_ptr<double>();
+  return nlohmann::json(std::vector<double>(p, p + c.numel()));
+}
+
+torch::Tensor tensor_from_json(const nlohmann::json& j, int64_t expected_size, const std::string& what) {
+  if (!j.is_array() || static_cast<int64_t>(j.size()) != expected_size)
+    throw std::runtime_error(what + " must be an array of " + std::to_string(expected_size) + " numbers");
+  std::vector<float> v;
+  for (const auto& x : j) {
+    if (!x.is_number()) throw std::runtime_error(what + " holds a non-number");
+    v.push_back(x.get<float>());
+  }
+  return torch::tensor(v, torch::kFloat32);
+}
+
+}  // namespace moddm::model_file

@@ -1,0 +1,37 @@
+// Model directories: `<name>.json` (a self-describing manifest with format name, format_version, config,
+// normalisation and training summary) next to `<name>.pt` (named tensors). Shared by every model kind.
+#pragma once
+#include <torch/torch.h>
+
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace moddm::model_file {
+
+using TensorMap = std::map<std::string, torch::Tensor>;
+
+// Reads dir/<file> and checks `format` == expected_format and `format_version` == supported_version; throws
+// std::runtime_error saying what was found, what was expected, and what to do.
+nlohmann::json read_manifest(const std::string& dir, const std::string& file, const std::string& expected_format,
+                             int supported_version);
+// Writes `manifest` to dir/<file> atomically (temporary file + rename), creating dir if needed.
+void write_manifest(const std::string& dir, const std::string& file, const nlohmann::json& manifest);
+void write_text_atomic(const std::string& path, const std::string& text);
+
+// Named tensors in a torch::serialize archive, written atomically.
+void save_tensors(const std::string& path, const TensorMap& tensors);
+TensorMap load_tensors(const std::string& path);
+// Checks that `loaded` has exactly the names and shapes of `expected`; throws listing the first mismatch.
+void check_shapes(const TensorMap& loaded, const TensorMap& expected, const std::string& path);
+
+// A module's parameters and buffers by their dotted names.
+TensorMap module_tensors(const torch::nn::Module& module);
+// Copies `tensors` into `module` (converting dtype, e.g. fp16 storage -> fp32) after check_shapes.
+void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, const std::string& path);
+
+// (n,) float tensor <-> JSON array (Mean/Std in manifests).
+nlohmann::json tensor_to_json(const torch::Tensor& t);
+torch::Tensor tensor_from_json(const nlohmann::json& j, int64_t expected_size, const std::string& what);
+
+}  // namespace moddm::model_file

@@ -1,0 +1,77 @@
+#include "models/quantizer.h"
+
+namespace moddm {
+
+QuantizerImpl::QuantizerImpl(int64_t codebook_size, int64_t code_dim, double decay)
+    : codebook_size_(codebook_size), code_dim_(code_dim), decay_(decay) {
+  if (codebook_size < 2 || code_dim < 1) throw std::invalid_argument("quantiser needs >= 2 codes of dim >= 1");
+  codebook_ = register_buffer("codebook", torch::zeros({codebook_size, code_dim}));
+  ema_count_ = register_buffer("ema_count", torch::zeros({codebook_size}));
+  ema_sum_ = register_buffer("ema_sum", torch::zeros({codebook_size, code_dim}));
+  initialised_ = register_buffer("initialised", torch::zeros({1}));
+}
+
+torch::Tensor QuantizerImpl::nearest(const torch::Tensor& flat) const {
+  // ||x - c||^2 = ||x||^2 - 2 x.c + ||c||^2; ||x||^2 does not change the argmin.
+  torch::Tensor d = codebook_.pow(2).sum(1).unsqueeze(0) - 2 * torch::matmul(flat, codebook_.t());
+  return d.argmin(1);
+}
+
+torch::Tensor QuantizerImpl::lookup(const torch::Tensor& indices) const {
+  return torch::embedding(codebook_, indices).permute({0, 2, 1});
+}
+
+void QuantizerImpl::initialise(const torch::Tensor& flat) {
+  torch::NoGradGuard no_grad;
+  int64_t n = flat.size(0);
+  torch::Tensor rows = n >= codebook_size_ ? torch::randperm(n, torch::kLong).narrow(0, 0, codebook_size_)
+                                           : torch::randint(n, {codebook_size_}, torch::kLong);
+  codebook_.copy_(flat.index_select(0, rows));
+  ema_sum_.copy_(codebook_);
+  ema_count_.fill_(1.0);
+  initialised_.fill_(1.0);
+}
+
+void QuantizerImpl::update_codebook(const torch::Tensor& flat, const torch::Tensor& indices) {
+  torch::NoGradGuard no_grad;
+  torch::Tensor onehot = torch::zeros({flat.size(0), codebook_size_}, flat.options());
+  onehot.scatter_(1, indices.unsqueeze(1), 1.0);
+  torch::Tensor count = onehot.sum(0);
+  torch::Tensor sum = torch::matmul(onehot.t(), flat);
+  ema_count_.mul_(decay_).add_(count, 1.0 - decay_);
+  ema_sum_.mul_(decay_).add_(sum, 1.0 - decay_);
+
+  torch::Tensor alive = ema_count_ >= 1.0;
+  // Dead codes restart from random encoder outputs of this batch as fresh codes with count 1.
+  int64_t n = flat.size(0);
+  torch::Tensor rows = n >= codebook_size_ ? torch::randperm(n, torch::kLong).narrow(0, 0, codebook_size_)
+                                           : torch::randint(n, {codebook_size_}, torch::kLong);
+  torch::Tensor random_codes = flat.index_select(0, rows);
+  torch::Tensor alive_col = alive.unsqueeze(1);
+  ema_sum_.copy_(torch::where(alive_col, ema_sum_, random_codes));
+  ema_count_.copy_(torch::where(alive, ema_count_, torch::ones_like(ema_count_)));
+  codebook_.copy_(ema_sum_ / ema_count_.unsqueeze(1));
+}
+
+QuantizerOutput QuantizerImpl::forward(const torch::Tensor& x) {
+  const int64_t b = x.size(0), t = x.size(2);
+  torch::Tensor flat = x.permute({0, 2, 1}).reshape({b * t, code_dim_});
+  if (is_training() && !initialised()) initialise(flat.detach());
+  torch::Tensor idx = nearest(flat.detach());
+
+  QuantizerOutput out;
+  torch::Tensor counts = torch::bincount(idx, {}, codebook_size_).to(torch::kFloat32);
+  torch::Tensor p = counts / counts.sum();
+  out.perplexity = torch::exp(-(p * torch::log(p + 1e-10)).sum());
+  if (is_training()) update_codebook(flat.detach(), idx);
+
+  torch::Tensor q = torch::embedding(codebook_, idx).detach();
+  out.commitment = torch::mse_loss(flat, q);
+  // Straight-through: forward uses the code, backward passes the gradient to the encoder output unchanged.
+  torch::Tensor st = flat + (q - flat).detach();
+  out.quantized = st.view({b, t, code_dim_}).permute({0, 2, 1});
+  out.indices = idx.view({b, t});
+  return out;
+}
+
+}  // namespace moddm

@@ -1,0 +1,242 @@
+#include "models/vqvae.h"
+
+#include <cmath>
+#include <filesystem>
+#include <stdexcept>
+
+#include "models/model_file.h"
+
+namespace fs = std::filesystem;
+
+namespace moddm {
+namespace {
+
+torch::nn::Conv1d conv(int64_t in, int64_t out, int64_t k, int64_t stride = 1, int64_t pad = 1, int64_t dil = 1) {
+  return torch::nn::Conv1d(torch::nn::Conv1dOptions(in, out, k).stride(stride).padding(pad).dilation(dil));
+}
+
+template <typename T>
+T field(const nlohmann::json& j, const char* name, T fallback) {
+  if (!j.contains(name)) return fallback;
+  try {
+    return j.at(name).get<T>();
+  } catch (const nlohmann::json::exception&) {
+    throw std::runtime_error(std::string("VQ config field \"") + name + "\" has the wrong type");
+  }
+}
+
+}  // namespace
+
+void VqConfig::validate() const {
+  auto require = [](bool ok, const std::string& what) {
+    if (!ok) throw std::invalid_argument("invalid VQ config: " + what);
+  };
+  require(input_dim == kFeatureDim, "input_dim must be " + std::to_string(kFeatureDim));
+  require(width >= 8 && width <= 4096, "width must be in [8, 4096]");
+  require(code_dim >= 1 && code_dim <= 4096, "code_dim must be in [1, 4096]");
+  require(codebook_size >= 2 && codebook_size <= 65536, "codebook_size must be in [2, 65536]");
+  require(down_sampling >= 1 && down_sampling <= 4, "down_sampling must be in [1, 4]");
+  require(res_depth >= 1 && res_depth <= 8, "res_depth must be in [1, 8]");
+  require(dilation_growth >= 1 && dilation_growth <= 9, "dilation_growth must be in [1, 9]");
+  require(ema_decay > 0 && ema_decay < 1, "ema_decay must be in (0, 1)");
+  require(commitment_beta >= 0 && joint_loss_weight >= 0, "loss weights must be non-negative");
+}
+
+nlohmann::json VqConfig::to_json() const {
+  return {{"input_dim", input_dim},         {"width", width},
+          {"code_dim", code_dim},           {"codebook_size", codebook_size},
+          {"down_sampling", down_sampling}, {"res_depth", res_depth},
+          {"dilation_growth", dilation_growth}, {"ema_decay", ema_decay},
+          {"commitment_beta", commitment_beta}, {"joint_loss_weight", joint_loss_weight}};
+}
+
+VqConfig VqConfig::from_json(const nlohmann::json& j) {
+  if (!j.is_object()) throw std::runtime_error("VQ config must be a JSON object");
+  for (const char* required : {"width", "code_dim", "codebook_size"})
+    if (!j.contains(required)) throw std::runtime_error(std::string("VQ config lacks \"") + required + "\"");
+  VqConfig c;
+  c.input_dim = field(j, "input_dim", c.input_dim);
+  c.width = field(j, "width", c.width);
+  c.code_dim = field(j, "code_dim", c.code_dim);
+  c.codebook_size = field(j, "codebook_size", c.codebook_size);
+  c.down_sampling = field(j, "down_sampling", c.down_sampling);
+  c.res_depth = field(j, "res_depth", c.res_depth);
+  c.dilation_growth = field(j, "dilation_growth", c.dilation_growth);
+  c.ema_decay = field(j, "ema_decay", c.ema_decay);
+  c.commitment_beta = field(j, "commitment_beta", c.commitment_beta);
+  c.joint_loss_weight = field(j, "joint_loss_weight", c.joint_loss_weight);
+  try {
+    c.validate();
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(e.what());
+  }
+  return c;
+}
+
+ResNet1DImpl::ResNet1DImpl(int64_t width, int64_t depth, int64_t growth) {
+  for (int64_t i = 0; i < depth; ++i) {
+    int64_t dil = static_cast<int64_t>(std::pow(growth, depth - 1 - i));
+    auto a = register_module("block" + std::to_string(i) + "_conv", conv(width, width, 3, 1, dil, dil));
+    auto b = register_module("block" + std::to_string(i) + "_proj", conv(width, width, 1, 1, 0));
+    blocks_.emplace_back(a, b);
+  }
+}
+
+torch::Tensor ResNet1DImpl::forward(torch::Tensor x) {
+  for (auto& [a, b] : blocks_) x = x + b(torch::relu(a(torch::relu(x))));
+  return x;
+}
+
+VqVaeImpl::VqVaeImpl(const VqConfig& config) : config_(config) {
+  config.validate();
+  const int64_t w = config.width;
+  torch::nn::Sequential enc;
+  enc->push_back(conv(config.input_dim, w, 3));
+  enc->push_back(torch::nn::ReLU());
+  for (int64_t i = 0; i < config.down_sampling; ++i) {
+    enc->push_back(conv(w, w, 4, 2, 1));
+    enc->push_back(ResNet1D(w, config.res_depth, config.dilation_growth));
+  }
+  enc->push_back(conv(w, config.code_dim, 3));
+  encoder_ = register_module("encoder", enc);
+
+  torch::nn::Sequential dec;
+  dec->push_back(conv(config.code_dim, w, 3));
+  dec->push_back(torch::nn::ReLU());
+  for (int64_t i = 0; i < config.down_sampling; ++i) {
+    dec->push_back(ResNet1D(w, config.res_depth, config.dilation_growth));
+    dec->push_back(torch::nn::Upsample(
+        torch::nn::UpsampleOptions().scale_factor(std::vector<double>{2.0}).mode(torch::kNearest)));
+    dec->push_back(conv(w, w, 3));
+  }
+  dec->push_back(conv(w, w, 3));
+  dec->push_back(torch::nn::ReLU());
+  dec->push_back(conv(w, config.input_dim, 3));
+  decoder_ = register_module("decoder", dec);
+
+  quantizer_ = register_module("quantizer", Quantizer(config.codebook_size, config.code_dim, config.ema_decay));
+}
+
+torch::Tensor VqVaeImpl::encode_latent(const torch::Tensor& x) {
+  if (x.dim() != 3 || x.size(2) != config_.input_dim || x.size(1) % config_.frames_per_token() != 0 ||
+      x.size(1) == 0)
+    throw std::invalid_argument("VQ-VAE input must be (batch, frames, " + std::to_string(config_.input_dim) +
+                                ") with frames a positive multiple of " +
+                                std::to_string(config_.frames_per_token()));
+  return encoder_->forward(x.permute({0, 2, 1}));
+}
+
+torch::Tensor VqVaeImpl::encode(const torch::Tensor& x) {
+  torch::Tensor z = encode_latent(x);
+  const int64_t b = z.size(0), t = z.size(2);
+  return quantizer_->nearest(z.permute({0, 2, 1}).reshape({b * t, config_.code_dim})).view({b, t});
+}
+
+torch::Tensor VqVaeImpl::decode_latent(const torch::Tensor& z) { return decoder_->forward(z).permute({0, 2, 1}); }
+
+torch::Tensor VqVaeImpl::decode(const torch::Tensor& tokens) {
+  if (tokens.dim() != 2) throw std::invalid_argument("tokens must be (batch, n)");
+  if (tokens.numel() > 0 &&
+      (tokens.min().item<int64_t>() < 0 || tokens.max().item<int64_t>() >= config_.codebook_size))
+    throw std::invalid_argument("token out of range [0, " + std::to_string(config_.codebook_size) + ")");
+  return decode_latent(quantizer_->lookup(tokens));
+}
+
+std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x) {
+  QuantizerOutput q = quantizer_->forward(encode_latent(x));
+  torch::Tensor recon = decode_latent(q.quantized);
+  VqLoss loss;
+  loss.reconstruction = torch::smooth_l1_loss(recon, x);
+  const int64_t ric = FeatureLayout::kRic, ric_len = FeatureLayout::kRot6d - FeatureLayout::kRic;
+  loss.joints = torch::smooth_l1_loss(recon.narrow(2, ric, ric_len), x.narrow(2, ric, ric_len));
+  loss.commitment = q.commitment;
+  loss.perplexity = q.perplexity;
+  loss.total = loss.reconstruction + config_.joint_loss_weight * loss.joints +
+               config_.commitment_beta * loss.commitment;
+  return {recon, loss};
+}
+
+void save_vqvae(const std::string& dir, VqVae& model, const torch::Tensor& mean, const torch::Tensor& std,
+                const nlohmann::json& summary, bool half) {
+  fs::create_directories(dir);
+  model_file::TensorMap tensors = model_file::module_tensors(*model);
+  if (half)
+    for (auto& [name, t] : tensors) t = t.to(torch::kFloat16);
+  model_file::save_tensors((fs::path(dir) / kVqWeights).string(), tensors);
+  nlohmann::json manifest = {{"format", kVqFormat},
+                             {"format_version", kVqFormatVersion},
+                             {"weights", kVqWeights},
+                             {"weights_dtype", half ? "float16" : "float32"},
+                             {"config", model->config().to_json()},
+                             {"normalisation", {{"mean", model_file::tensor_to_json(mean)},
+                                                {"std", model_file::tensor_to_json(std)}}},
+                             {"training", summary}};
+  model_file::write_manifest(dir, kVqManifest, manifest);
+}
+
+MotionTokenizer::MotionTokenizer(VqConfig config, VqVae model, torch::Tensor mean, torch::Tensor std,
+                                 nlohmann::json manifest)
+    : config_(std::move(config)), model_(std::move(model)), mean_(std::move(mean)), std_(std::move(std)),
+      manifest_(std::move(manifest)) {}
+
+MotionTokenizer MotionTokenizer::load(const std::string& model_dir) {
+  nlohmann::json m = model_file::read_manifest(model_dir, kVqManifest, kVqFormat, kVqFormatVersion);
+  std::string manifest_path = (fs::path(model_dir) / kVqManifest).string();
+  if (!m.contains("config")) throw std::runtime_error(manifest_path + " lacks \"config\"");
+  VqConfig config;
+  try {
+    config = VqConfig::from_json(m["config"]);
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error(manifest_path + ": " + e.what());
+  }
+  if (!m.contains("normalisation") || !m["normalisation"].is_object())
+    throw std::runtime_error(manifest_path + " lacks \"normalisation\" (mean and std)");
+  torch::Tensor mean = model_file::tensor_from_json(m["normalisation"].value("mean", nlohmann::json()),
+                                                    config.input_dim, manifest_path + " normalisation.mean");
+  torch::Tensor std = model_file::tensor_from_json(m["normalisation"].value("std", nlohmann::json()),
+                                                   config.input_dim, manifest_path + " normalisation.std");
+  if (!(std > 0).all().item<bool>())
+    throw std::runtime_error(manifest_path + ": normalisation.std must be positive");
+  VqVae model(config);
+  std::string weights = (fs::path(model_dir) / m.value("weights", std::string(kVqWeights))).string();
+  model_file::assign_module_tensors(*model, model_file::load_tensors(weights), weights);
+  if (!model->quantizer()->initialised())
+    throw std::runtime_error(weights + " holds an untrained codebook; train the model first");
+  model->eval();
+  return MotionTokenizer(config, model, mean, std, m);
+}
+
+torch::Tensor MotionTokenizer::encode_batch(const torch::Tensor& raw) const {
+  torch::NoGradGuard no_grad;
+  return model_->encode((raw.to(torch::kFloat32) - mean_) / std_);
+}
+
+torch::Tensor MotionTokenizer::decode_batch(const torch::Tensor& tokens) const {
+  torch::NoGradGuard no_grad;
+  return model_->decode(tokens.to(torch::kLong)) * std_ + mean_;
+}
+
+std::vector<int64_t> MotionTokenizer::encode(const Features& raw) const {
+  const int64_t f = config_.frames_per_token();
+  if (raw.cols() != config_.input_dim)
+    throw std::invalid_argument("features must have " + std::to_string(config_.input_dim) + " columns, got " +
+                                std::to_string(raw.cols()));
+  int64_t rows = raw.rows() / f * f;
+  if (rows == 0)
+    throw std::invalid_argument("need at least " + std::to_string(f) + " feature rows to encode, got " +
+                                std::to_string(raw.rows()));
+  Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> m = raw.topRows(rows).cast<float>();
+  torch::Tensor t = torch::from_blob(m.data(), {1, rows, raw.cols()}, torch::kFloat32);
+  if (!torch::isfinite(t).all().item<bool>()) throw std::invalid_argument("features contain NaN or Inf");
+  torch::Tensor tokens = encode_batch(t).contiguous();
+  return std::vector<int64_t>(tokens.data_ptr<int64_t>(), tokens.data_ptr<int64_t>() + tokens.numel());
+}
+
+Features MotionTokenizer::decode(const std::vector<int64_t>& tokens) const {
+  if (tokens.empty()) throw std::invalid_argument("no tokens to decode");
+  torch::Tensor t = torch::tensor(tokens, torch::kLong).unsqueeze(0);
+  torch::Tensor out = decode_batch(t).squeeze(0).to(torch::kFloat64).contiguous();
+  return Eigen::Map<const Features>(out.data_ptr<double>(), out.size(0), out.size(1));
+}
+
+}  // namespace moddm

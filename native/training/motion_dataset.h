@@ -1,0 +1,96 @@
+// A split of a prepared motion dataset in HumanML3D layout (written by `moddm prepare`):
+//   DIR/new_joint_vecs/<id>.npy (frames x 263), DIR/texts/<id>.txt, DIR/Mean.npy, DIR/Std.npy, DIR/<split>.txt.
+// Features are kept raw (unnormalised) in one float32 tensor; normalisation happens per batch.
+#pragma once
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "motion/skeleton.h"
+
+namespace moddm {
+
+// One caption line `text#word/POS ...#start#end`; start == end == 0 means the whole clip, else seconds.
+struct Caption {
+  std::string text;
+  std::string tagged_tokens;  // "word/POS word/POS ..."
+  double start_s = 0.0;
+  double end_s = 0.0;
+  bool whole_clip() const { return start_s == 0.0 && end_s == 0.0; }
+};
+
+struct MotionClip {
+  std::string id;
+  int64_t offset = 0;  // first row in MotionDataset::frames()
+  int64_t length = 0;  // feature rows
+  std::vector<Caption> captions;
+};
+
+struct MotionDatasetOptions {
+  bool captions = true;     // read texts/<id>.txt (missing file is an error when true)
+  int64_t min_frames = 1;   // clips shorter than this are skipped (counted in skipped())
+};
+
+class MotionDataset {
+ public:
+  // Throws std::runtime_error naming the file and the problem: missing files, wrong shapes, NaN/Inf,
+  // an empty split, zero std.
+  static MotionDataset load(const std::string& dir, const std::string& split,
+                            const MotionDatasetOptions& options = {});
+
+  const std::string& dir() const { return dir_; }
+  const std::string& split() const { return split_; }
+  size_t size() const { return clips_.size(); }
+  const MotionClip& clip(size_t i) const { return clips_.at(i); }
+  const std::vector<MotionClip>& clips() const { return clips_; }
+  int64_t total_frames() const { return frames_.size(0); }
+  size_t skipped() const { return skipped_; }
+
+  // All clips' raw features, concatenated: (total_frames, 263) float32.
+  const torch::Tensor& frames() const { return frames_; }
+  // Raw features of one clip: a (length, 263) view, and as an Eigen matrix.
+  torch::Tensor clip_tensor(size_t i) const;
+  Features clip_features(size_t i) const;
+  // Mean.npy and Std.npy: (263,) float32.
+  const torch::Tensor& mean() const { return mean_; }
+  const torch::Tensor& std() const { return std_; }
+  torch::Tensor normalise(const torch::Tensor& raw) const { return (raw - mean_) / std_; }
+
+ private:
+  std::string dir_, split_;
+  std::vector<MotionClip> clips_;
+  torch::Tensor frames_, mean_, std_;
+  size_t skipped_ = 0;
+};
+
+// Reads a (263,) Mean.npy or Std.npy, checking shape and finiteness (and positivity for std).
+torch::Tensor read_feature_stats(const std::string& path, bool positive);
+// Reads DIR/<split>.txt: non-empty lines, trimmed.
+std::vector<std::string> read_split_ids(const std::string& dir, const std::string& split);
+// Parses a texts/<id>.txt file; throws naming the file and line on malformed input.
+std::vector<Caption> read_captions(const std::string& path);
+
+// Random fixed-length windows over a dataset: a window start is drawn uniformly over every valid start of
+// every clip at least `window` rows long, so long clips are sampled in proportion to their length.
+class WindowSampler {
+ public:
+  WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed);
+  // (batch, window, 263) normalised float32.
+  torch::Tensor sample(int64_t batch);
+  int64_t eligible_clips() const { return static_cast<int64_t>(clip_index_.size()); }
+  // The generator state, for checkpoints that resume exactly.
+  std::string state() const;
+  void set_state(const std::string& state);
+
+ private:
+  const MotionDataset& dataset_;
+  int64_t window_;
+  std::vector<size_t> clip_index_;     // eligible clips
+  std::vector<int64_t> cumulative_;    // cumulative count of valid starts
+  std::mt19937_64 rng_;
+};
+
+}  // namespace moddm

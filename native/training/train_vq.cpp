@@ -1,0 +1,353 @@
+#include "training/train_vq.h"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <cstring>
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include "models/model_file.h"
+#include "models/torch_runtime.h"
+#include "motion/feature_codec.h"
+
+namespace fs = std::filesystem;
+
+namespace moddm {
+namespace {
+
+constexpr const char* kCsvHeader =
+    "step,seconds,lr,loss,reconstruction,joints,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
+    "val_usage_pct,val_perplexity";
+
+torch::Tensor string_tensor(const std::string& s) {
+  torch::Tensor t = torch::empty({static_cast<int64_t>(s.size())}, torch::kUInt8);
+  std::memcpy(t.data_ptr<uint8_t>(), s.data(), s.size());
+  return t;
+}
+
+std::string tensor_string(const torch::Tensor& t) {
+  torch::Tensor c = t.contiguous();
+  return std::string(reinterpret_cast<const char*>(c.data_ptr<uint8_t>()), c.numel());
+}
+
+struct Checkpoint {
+  int64_t step = 0;
+  double seconds = 0;
+  double best_mpjpe = INFINITY;
+  int64_t best_step = -1;
+};
+
+void save_checkpoint(const std::string& path, VqVae& model, const torch::optim::Optimizer& optimizer,
+                     const WindowSampler& sampler, const Checkpoint& c) {
+  torch::serialize::OutputArchive archive, weights, optim;
+  for (const auto& [name, t] : model_file::module_tensors(*model)) weights.write(name, t.detach());
+  optimizer.save(optim);
+  archive.write("model", weights);
+  archive.write("optimizer", optim);
+  archive.write("config", string_tensor(model->config().to_json().dump()));
+  archive.write("step", torch::tensor(c.step, torch::kLong));
+  archive.write("seconds", torch::tensor(c.seconds, torch::kFloat64));
+  archive.write("best_mpjpe", torch::tensor(c.best_mpjpe, torch::kFloat64));
+  archive.write("best_step", torch::tensor(c.best_step, torch::kLong));
+  archive.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
+  archive.write("sampler_rng", string_tensor(sampler.state()));
+  std::string tmp = path + ".tmp";
+  archive.save_to(tmp);
+  fs::rename(tmp, path);
+}
+
+VqConfig checkpoint_config(const std::string& path) {
+  try {
+    torch::serialize::InputArchive archive;
+    archive.load_from(path);
+    torch::Tensor config;
+    archive.read("config", config);
+    return VqConfig::from_json(nlohmann::json::parse(tensor_string(config)));
+  } catch (const c10::Error& e) {
+    throw std::runtime_error("checkpoint " + path + " is truncated or corrupt; delete it to start afresh");
+  }
+}
+
+Checkpoint load_checkpoint(const std::string& path, VqVae& model, torch::optim::Optimizer& optimizer,
+                           WindowSampler& sampler) {
+  Checkpoint c;
+  try {
+    torch::serialize::InputArchive archive, weights, optim;
+    archive.load_from(path);
+    archive.read("model", weights);
+    model_file::TensorMap tensors;
+    for (const std::string& key : weights.keys()) {
+      torch::Tensor t;
+      weights.read(key, t);
+      tensors[key] = t;
+    }
+    model_file::assign_module_tensors(*model, tensors, path);
+    archive.read("optimizer", optim);
+    optimizer.load(optim);
+    torch::Tensor t;
+    archive.read("step", t);
+    c.step = t.item<int64_t>();
+    archive.read("seconds", t);
+    c.seconds = t.item<double>();
+    archive.read("best_mpjpe", t);
+    c.best_mpjpe = t.item<double>();
+    archive.read("best_step", t);
+    c.best_step = t.item<int64_t>();
+    archive.read("torch_rng", t);
+    at::Generator generator = at::detail::getDefaultCPUGenerator();  // a handle sharing the default generator
+    generator.set_state(t);
+    archive.read("sampler_rng", t);
+    sampler.set_state(tensor_string(t));
+  } catch (const c10::Error& e) {
+    throw std::runtime_error("checkpoint " + path + " is truncated or corrupt (" +
+                             std::string(e.what_without_backtrace()).substr(0, 160) +
+                             "); delete it to start afresh");
+  }
+  return c;
+}
+
+// Keeps the CSV rows up to `step` so a resumed run continues the log without duplicates.
+void truncate_log(const std::string& path, int64_t step) {
+  std::ifstream in(path);
+  if (!in) return;
+  std::string line, kept;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    if (line.rfind("step,", 0) == 0 || std::stoll(line.substr(0, line.find(','))) <= step) kept += line + "\n";
+  }
+  in.close();
+  model_file::write_text_atomic(path, kept);
+}
+
+std::string format_double(double v, int precision = 6) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "%.*g", precision, v);
+  return buf;
+}
+
+}  // namespace
+
+nlohmann::json VqValidation::to_json() const {
+  return {{"reconstruction", reconstruction}, {"mpjpe_mm", mpjpe_mm}, {"codebook_usage", usage},
+          {"perplexity", perplexity}, {"clips", clips}, {"frames", frames}};
+}
+
+VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_clips) {
+  torch::NoGradGuard no_grad;
+  const bool was_training = model->is_training();
+  model->eval();
+  const int64_t f = model->config().frames_per_token();
+  const int64_t k = model->config().codebook_size;
+  torch::Tensor counts = torch::zeros({k}, torch::kLong);
+  double recon_sum = 0, joint_error_sum = 0;
+  int64_t joint_count = 0;
+  VqValidation out;
+  size_t n = max_clips > 0 ? std::min<size_t>(val.size(), max_clips) : val.size();
+  for (size_t i = 0; i < n; ++i) {
+    int64_t rows = val.clip(i).length / f * f;
+    if (rows == 0) continue;
+    torch::Tensor raw = val.clip_tensor(i).narrow(0, 0, rows);
+    torch::Tensor x = val.normalise(raw).unsqueeze(0);
+    torch::Tensor tokens = model->encode(x);
+    torch::Tensor recon = model->decode(tokens);
+    recon_sum += torch::smooth_l1_loss(recon, x).item<double>() * rows;
+    counts += torch::bincount(tokens.view(-1), {}, k);
+
+    torch::Tensor decoded = (recon.squeeze(0) * val.std() + val.mean()).to(torch::kFloat64).contiguous();
+    Features decoded_features = Eigen::Map<const Features>(decoded.data_ptr<double>(), rows, kFeatureDim);
+    torch::Tensor real = raw.to(torch::kFloat64).contiguous();
+    Features real_features = Eigen::Map<const Features>(real.data_ptr<double>(), rows, kFeatureDim);
+    Joints a = features_to_joints(decoded_features), b = features_to_joints(real_features);
+    for (Eigen::Index r = 0; r < a.rows(); ++r)
+      for (int j = 0; j < kNumJoints; ++j) {
+        joint_error_sum += (a.row(r).segment<3>(3 * j) - b.row(r).segment<3>(3 * j)).norm();
+        ++joint_count;
+      }
+    ++out.clips;
+    out.frames += rows;
+  }
+  if (out.frames == 0) throw std::runtime_error("no validation clip has at least " + std::to_string(f) + " frames");
+  out.reconstruction = recon_sum / out.frames;
+  out.mpjpe_mm = 1000.0 * joint_error_sum / std::max<int64_t>(joint_count, 1);
+  out.usage = (counts > 0).sum().item<double>() / k;
+  torch::Tensor p = counts.to(torch::kFloat64) / counts.sum().item<double>();
+  out.perplexity = torch::exp(-(p * torch::log(p + 1e-12)).sum()).item<double>();
+  if (was_training) model->train();
+  return out;
+}
+
+double vq_learning_rate(const TrainVqOptions& o, int64_t step) {
+  if (step < o.warmup) return o.lr * (step + 1) / static_cast<double>(o.warmup);
+  double span = std::max<int64_t>(o.iterations - o.warmup, 1);
+  double progress = std::min(1.0, (step - o.warmup) / span);
+  double floor = o.final_lr_fraction;
+  return o.lr * (floor + (1.0 - floor) * 0.5 * (1.0 + std::cos(M_PI * progress)));
+}
+
+TrainVqResult train_vq(const TrainVqOptions& o) {
+  if (o.iterations <= 0 || o.batch <= 0) throw std::invalid_argument("--iterations and --batch must be positive");
+  const auto log = [&](const std::string& s) {
+    if (o.log) o.log(s);
+  };
+  configure_torch_threads(o.threads);
+  fs::create_directories(o.model_dir);
+  const std::string checkpoint_path = (fs::path(o.model_dir) / kVqCheckpoint).string();
+  const std::string log_path = (fs::path(o.model_dir) / kVqTrainLog).string();
+
+  VqConfig config = o.config;
+  const bool resuming = o.resume && fs::exists(checkpoint_path);
+  if (o.resume && !resuming) log("no checkpoint at " + checkpoint_path + "; starting afresh");
+  if (resuming) config = checkpoint_config(checkpoint_path);
+  if (o.window % config.frames_per_token() != 0)
+    throw std::invalid_argument("--window must be a multiple of " + std::to_string(config.frames_per_token()));
+
+  MotionDatasetOptions train_options;
+  train_options.captions = false;
+  train_options.min_frames = config.frames_per_token();
+  MotionDataset train = MotionDataset::load(o.data_dir, "train", train_options);
+  MotionDataset val = MotionDataset::load(o.data_dir, "val", train_options);
+
+  torch::manual_seed(o.seed);
+  VqVae model(config);
+  model->train();
+  torch::optim::AdamW optimizer(model->parameters(),
+                                torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
+  WindowSampler sampler(train, o.window, o.seed);
+  Checkpoint state;
+  if (resuming) {
+    state = load_checkpoint(checkpoint_path, model, optimizer, sampler);
+    log("resumed from " + checkpoint_path + " at step " + std::to_string(state.step));
+    truncate_log(log_path, state.step);
+  } else {
+    model_file::write_text_atomic(log_path, std::string(kCsvHeader) + "\n");
+  }
+  if (state.step >= o.iterations)
+    log("checkpoint is at step " + std::to_string(state.step) + " >= --iterations; nothing to train");
+
+  nlohmann::json summary = {{"data_dir", fs::absolute(o.data_dir).string()},
+                            {"train_clips", train.size()},
+                            {"train_frames", train.total_frames()},
+                            {"val_clips", val.size()},
+                            {"command_line", o.command_line},
+                            {"batch", o.batch},
+                            {"window", o.window},
+                            {"lr", o.lr},
+                            {"seed", o.seed}};
+  TrainVqResult result;
+  result.best_step = state.best_step;
+  std::ofstream csv(log_path, std::ios::app);
+  const auto started = std::chrono::steady_clock::now();
+  const double seconds_before = state.seconds;
+  const auto elapsed = [&] {
+    return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  };
+  double sum_loss = 0, sum_recon = 0, sum_joints = 0, sum_commit = 0, sum_ppl = 0;
+  int64_t sum_n = 0;
+  const int64_t first_step = state.step;
+
+  const auto run_validation = [&](int64_t step) {
+    VqValidation v = validate_vq(model, val, o.max_val_clips);
+    result.last = v;
+    char line[256];
+    std::snprintf(line, sizeof line,
+                  "step %lld val: reconstruction %.4f  MPJPE %.1f mm  codebook usage %.1f%%  perplexity %.1f",
+                  static_cast<long long>(step), v.reconstruction, v.mpjpe_mm, 100 * v.usage, v.perplexity);
+    std::string message = line;
+    if (v.mpjpe_mm < state.best_mpjpe) {
+      state.best_mpjpe = v.mpjpe_mm;
+      state.best_step = step;
+      result.best = v;
+      result.best_step = step;
+      nlohmann::json s = summary;
+      s["iterations"] = step;
+      s["seconds"] = elapsed();
+      s["validation"] = v.to_json();
+      save_vqvae(o.model_dir, model, train.mean(), train.std(), s);
+      message += "  (best: saved)";
+    }
+    log(message);
+    return v;
+  };
+
+  int64_t step = state.step;
+  while (step < o.iterations) {
+    if (o.stop && o.stop->load()) {
+      result.interrupted = true;
+      break;
+    }
+    const double lr = vq_learning_rate(o, step);
+    for (auto& group : optimizer.param_groups())
+      static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
+    torch::Tensor x = sampler.sample(o.batch);
+    auto [recon, loss] = model->forward(x);
+    optimizer.zero_grad();
+    loss.total.backward();
+    torch::nn::utils::clip_grad_norm_(model->parameters(), o.clip_grad_norm);
+    optimizer.step();
+    ++step;
+
+    const double l = loss.total.item<double>();
+    if (!std::isfinite(l))
+      throw std::runtime_error("training diverged (loss " + format_double(l) + ") at step " + std::to_string(step) +
+                               "; lower --lr or resume from the last checkpoint");
+    sum_loss += l;
+    sum_recon += loss.reconstruction.item<double>();
+    sum_joints += loss.joints.item<double>();
+    sum_commit += loss.commitment.item<double>();
+    sum_ppl += loss.perplexity.item<double>();
+    ++sum_n;
+
+    const bool last = step == o.iterations;
+    const bool do_val = (o.val_every > 0 && step % o.val_every == 0) || last;
+    const bool do_log = (o.log_every > 0 && step % o.log_every == 0) || do_val;
+    if (do_log) {
+      std::string row = std::to_string(step) + "," + format_double(elapsed(), 8) + "," + format_double(lr) + "," +
+                        format_double(sum_loss / sum_n) + "," + format_double(sum_recon / sum_n) + "," +
+                        format_double(sum_joints / sum_n) + "," + format_double(sum_commit / sum_n) + "," +
+                        format_double(sum_ppl / sum_n);
+      if (do_val) {
+        VqValidation v = run_validation(step);
+        row += "," + format_double(v.reconstruction) + "," + format_double(v.mpjpe_mm) + "," +
+               format_double(100 * v.usage) + "," + format_double(v.perplexity);
+      } else {
+        row += ",,,,";
+      }
+      csv << row << "\n";
+      csv.flush();
+      sum_loss = sum_recon = sum_joints = sum_commit = sum_ppl = 0;
+      sum_n = 0;
+    }
+    if ((o.checkpoint_every > 0 && step % o.checkpoint_every == 0) || last) {
+      state.step = step;
+      state.seconds = elapsed();
+      save_checkpoint(checkpoint_path, model, optimizer, sampler, state);
+    }
+    if (o.progress) {
+      char status[96];
+      std::snprintf(status, sizeof status, "loss %.4f ppl %.0f lr %.1e", l, loss.perplexity.item<double>(), lr);
+      if (!o.progress(step - first_step, o.iterations - first_step, status)) {
+        result.interrupted = true;
+        break;
+      }
+    }
+  }
+  state.step = step;
+  state.seconds = elapsed();
+  if (result.interrupted) {
+    save_checkpoint(checkpoint_path, model, optimizer, sampler, state);
+    log("interrupted at step " + std::to_string(step) + "; checkpoint saved to " + checkpoint_path +
+        " (continue with --resume)");
+  }
+  // A model directory always holds a model, even when the run stopped before its first validation.
+  if (!fs::exists(fs::path(o.model_dir) / kVqManifest) && step > 0) run_validation(step);
+  result.step = step;
+  result.seconds = state.seconds;
+  return result;
+}
+
+}  // namespace moddm
