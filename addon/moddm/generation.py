@@ -1,6 +1,7 @@
 """Text -> motion features through the native Generator, and features -> keyed action; no UI here, so the
 operators and the batch script call the same functions."""
 import os
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,6 +12,7 @@ from .keying import key_joints
 from .native import ModdmError
 
 _generators = {}
+_generating = threading.Lock()  # one native Generator is not for concurrent use
 
 
 def default_model_dir():
@@ -76,13 +78,14 @@ class Request:
 def generate(request, model_dir, progress=None):
     """Features (variations, frames, 263). progress(done, total) -> bool; False cancels (ModdmError)."""
     request = request.validate()
-    model = generator(model_dir)
     callback = progress if progress is not None else (lambda done, total: True)
-    try:
-        features = model.generate(request.prompt, request.seconds, request.steps, request.guidance, request.seed,
-                                  request.variations, request.truncation, callback)
-    except (RuntimeError, ValueError) as error:
-        raise ModdmError(f"generation failed: {error}") from None
+    with _generating:
+        model = generator(model_dir)
+        try:
+            features = model.generate(request.prompt, request.seconds, request.steps, request.guidance, request.seed,
+                                      request.variations, request.truncation, callback)
+        except (RuntimeError, ValueError) as error:
+            raise ModdmError(f"generation failed: {error}") from None
     return np.asarray(features, dtype=np.float32)
 
 
