@@ -25,9 +25,9 @@ def test_three_prompts_one_invalid():
     prompts = os.path.join(folder, "prompts.csv")
     with open(prompts, "w") as f:
         f.write("prompt,seconds,seed\n"
-                "a person walks forward,3,1\n"
+                "a person walks forward,3.2,1\n"
                 "a person waves with the right hand,60,2\n"
-                "a person jumps up,2.5,3\n")
+                "a person jumps up,2.4,3\n")
     out = os.path.join(folder, "out")
     result = run_batch("--prompts", prompts, "--out", out, "--format", "bvh", "--steps", "10")
     assert result.returncode == 1, (result.returncode, result.stderr[-2000:])
@@ -35,9 +35,9 @@ def test_three_prompts_one_invalid():
     assert len(files) == 2 and all(f.endswith(".bvh") for f in files), files
     assert "2 written, 1 failed" in result.stdout
     assert "line 3 'a person waves with the right hand'" in result.stdout and "longer than" in result.stdout
-    for name, seconds in zip(files, (3.0, 2.5)):
+    for name, seconds in zip(files, (3.2, 2.4)):  # whole numbers of 4-frame tokens
         text = open(os.path.join(out, name)).read()
-        assert f"Frames: {int(seconds * 20)}" in text or f"Frames: {int(seconds * 20) - 1}" in text, name
+        assert f"Frames: {round(seconds * 20)}\n" in text and "Frame Time: 0.050000" in text, name
 
 
 def test_missing_prompt_file():
@@ -45,13 +45,20 @@ def test_missing_prompt_file():
     assert result.returncode != 0 and "no prompt file" in result.stderr + result.stdout, result.stderr
 
 
+def test_no_model():
+    prompts = os.path.join(tempfile.mkdtemp(), "prompts.txt")
+    with open(prompts, "w") as f:
+        f.write("a person walks\n")
+    result = run_batch("--prompts", prompts, "--out", tempfile.mkdtemp(), "--model", "/nonexistent/model")
+    assert result.returncode == 2 and "no model directory at '/nonexistent/model'" in result.stderr, result.stderr
+
+
 suite = Suite("test_batch")
+suite.run(test_missing_prompt_file)
+suite.run(test_no_model)
 model_dir = generation.default_model_dir()
 if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
     suite.run(test_three_prompts_one_invalid)
-    suite.run(test_missing_prompt_file)
 else:
-    reason = f"needs _moddm.Generator and a trained model in {model_dir}"
-    suite.skip(test_three_prompts_one_invalid, reason)
-    suite.skip(test_missing_prompt_file, reason)
+    suite.skip(test_three_prompts_one_invalid, f"needs _moddm.Generator and a trained model in {model_dir}")
 suite.finish()

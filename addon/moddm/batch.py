@@ -89,9 +89,9 @@ def main(argv):
     except SystemExit as stop:
         return stop.code
     try:
+        jobs = read_prompts(args.prompts, args.seconds, args.seed)
         model_dir = generation.resolve_model_dir(args.model)
         generation.generator(model_dir)
-        jobs = read_prompts(args.prompts, args.seconds, args.seed)
     except ModdmError as error:
         print(f"moddm batch: {error}", file=sys.stderr)
         return 2
