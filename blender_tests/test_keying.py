@@ -126,12 +126,14 @@ def test_foot_contacts_pin_planted_feet():
 
 
 def _mixamo_rig(scale=0.01):
-    """A Mixamo-named rig in centimetres under a 0.01 object scale (as FBX imports are), other proportions,
-    an A-pose, other rolls, no toe bones, and an unmapped extra bone between hips and spine."""
+    """A Mixamo-named rig as FBX imports bring it (centimetres, Y-up armature under a 0.01 scale and a 90 degree
+    object rotation), other proportions, an A-pose, other rolls, no toe bones, and an unmapped extra bone
+    between hips and spine."""
     data = bpy.data.armatures.new("mixamo")
     obj = bpy.data.objects.new("mixamo", data)
     bpy.context.scene.collection.objects.link(obj)
     obj.scale = (scale, scale, scale)
+    obj.rotation_euler = (np.pi / 2, 0.0, 0.0)
     bpy.context.view_layer.objects.active = obj
     bpy.ops.object.mode_set(mode='EDIT')
     rest = rest_heads(skeleton) * 1.15 / scale
@@ -148,6 +150,7 @@ def _mixamo_rig(scale=0.01):
         for part in ("elbow", "wrist"):
             j = skeleton.joint_names.index(f"{side}_{part}")
             rest[j] = pivot + turn @ (rest[j] - pivot)
+    rest = rest @ np.array(Matrix.Rotation(np.pi / 2, 3, 'X'))  # world (Z up) -> armature space (Y up)
     bones = {}
     for j, joint in enumerate(skeleton.joint_names):
         if joint not in names:
@@ -155,12 +158,12 @@ def _mixamo_rig(scale=0.01):
         bone = data.edit_bones.new("mixamorig:" + names[joint])
         bone.head = Vector(rest[j])
         child = skeleton.primary_child(j)
-        tip = rest[child] if child is not None and skeleton.joint_names[child] in names else rest[j] + (0, 0, 8)
+        tip = rest[child] if child is not None and skeleton.joint_names[child] in names else rest[j] + (0, 8, 0)
         bone.tail = Vector(tip)
         bone.roll = 0.3 * j
         bones[j] = bone
     extra = data.edit_bones.new("mixamorig:Extra")
-    extra.head, extra.tail = bones[0].head, bones[0].head + Vector((0, 0, 3))
+    extra.head, extra.tail = bones[0].head, bones[0].head + Vector((0, 3, 0))
     extra.parent = bones[0]
     for j, bone in bones.items():
         p = skeleton.parents[j]
@@ -241,15 +244,46 @@ def test_generated_motion_keys_reproduce_joints():
     assert error.max() < TOLERANCE
 
 
+def test_generate_operator_variations():
+    obj = create_reference_armature(bpy.context)
+    old = bpy.data.actions.new("hand keyed")
+    obj.animation_data_create().action = old
+    settings = bpy.context.scene.moddm
+    settings.prompt, settings.seconds, settings.variations, settings.steps = "a person jumps", 2.4, 2, 10
+    settings.target = obj
+    assert bpy.ops.moddm.generate() == {'FINISHED'}
+    names = sorted(a.name for a in bpy.data.actions if a != old)
+    assert names == ["a person jumps #1", "a person jumps #2"], names
+    assert obj.animation_data.action.name == "a person jumps #1" and old.use_fake_user
+    assert bpy.context.scene.frame_end == 48 and bpy.context.scene.render.fps == 20
+
+
+def test_cancel_through_progress():
+    calls = []
+
+    def progress(done, total):
+        calls.append((done, total))
+        return done < 2
+    request = generation.Request("a person walks", seconds=2.4, steps=20)
+    try:
+        generation.generate(request, generation.resolve_model_dir(), progress)
+    except generation.ModdmError as error:
+        assert "cancel" in str(error).lower(), error
+    else:
+        raise AssertionError("returning False from progress must cancel")
+    assert calls and calls[-1][0] <= 3 and calls[-1][1] >= 2, calls
+
+
 suite = Suite("test_keying")
 for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_existing_action_preserved,
              test_resample_to_scene_rate, test_foot_contacts_pin_planted_feet, test_retarget_mixamo_rig,
              test_preset_mappings):
     suite.run(test)
 model_dir = generation.default_model_dir()
-if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
-    suite.run(test_generated_motion_keys_reproduce_joints)
-else:
-    suite.skip(test_generated_motion_keys_reproduce_joints,
-               f"needs _moddm.Generator and a trained model in {model_dir}")
+for test in (test_generated_motion_keys_reproduce_joints, test_generate_operator_variations,
+             test_cancel_through_progress):
+    if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
+        suite.run(test)
+    else:
+        suite.skip(test, f"needs _moddm.Generator and a trained model in {model_dir}")
 suite.finish()
