@@ -103,6 +103,9 @@ class RigBinding:
         for j, p in enumerate(skeleton.parents):
             if p >= 0:
                 direction = rest[j] - rest[p]
+                if np.linalg.norm(direction) < 1e-6:
+                    raise ModdmError(f"bones for '{skeleton.joint_names[p]}' and '{skeleton.joint_names[j]}' start at "
+                                     f"the same point in armature '{obj.name}'; check the bone mapping")
                 self.rest[j] = self.rest[p] + direction / np.linalg.norm(direction) * np.linalg.norm(ref[j] - ref[p])
         self.rest += rest[0]
 
