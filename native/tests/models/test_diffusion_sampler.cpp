@@ -1,0 +1,179 @@
+#include <gtest/gtest.h>
+
+#include <ATen/CPUGeneratorImpl.h>
+
+#include "models/denoiser.h"
+#include "models/diffusion_schedule.h"
+#include "models/motion_generator.h"
+
+namespace moddm {
+namespace {
+
+constexpr int64_t K = 12, L = 9, T = 20;
+
+torch::Tensor target_tokens(int64_t n) { return torch::arange(n * L).view({n, L}).remainder(K); }
+
+// Logits that put (almost) all mass on `tokens`.
+torch::Tensor sharp_logits(const torch::Tensor& tokens) {
+  return torch::one_hot(tokens, K).to(torch::kFloat) * 50.0f;
+}
+
+TEST(DiffusionSampler, StartsAllMaskAtTheLastStep) {
+  MaskAndReplaceSchedule sch(K, T);
+  std::vector<int64_t> seen_steps;
+  torch::Tensor first;
+  X0Predictor predict = [&](const torch::Tensor& x_t, int64_t t, bool) {
+    if (!first.defined()) first = x_t.clone();
+    seen_steps.push_back(t);
+    return torch::zeros({x_t.size(0), x_t.size(1), K});
+  };
+  SamplingOptions o;
+  o.guidance = 1.0;
+  sample_tokens(sch, predict, 3, L, o);
+  ASSERT_TRUE(first.defined());
+  EXPECT_TRUE((first == K).all().item<bool>());
+  ASSERT_EQ(seen_steps.size(), size_t(T));
+  EXPECT_EQ(seen_steps.front(), T);
+  EXPECT_EQ(seen_steps.back(), 1);
+}
+
+TEST(DiffusionSampler, OracleDenoiserRecoversTheTokens) {
+  MaskAndReplaceSchedule sch(K, T);
+  auto truth = target_tokens(4);
+  X0Predictor oracle = [&](const torch::Tensor& x_t, int64_t, bool with_null) {
+    EXPECT_FALSE(with_null);
+    return sharp_logits(truth.narrow(0, 0, x_t.size(0)));
+  };
+  for (int64_t steps : {0, 5, 1}) {
+    SamplingOptions o;
+    o.guidance = 1.0;
+    o.steps = steps;
+    o.seed = 7;
+    EXPECT_TRUE(torch::equal(sample_tokens(sch, oracle, 4, L, o), truth)) << "steps " << steps;
+  }
+}
+
+// A predictor whose answer depends on x_t, the step and the condition, so that sampling is genuinely random.
+struct NoisyPredictor {
+  torch::Tensor cond_bias = torch::randn({L, K}), null_bias = torch::randn({L, K}), mix = torch::randn({K + 1, K});
+  int64_t calls = 0, rows_seen = 0;
+  torch::Tensor operator()(const torch::Tensor& x_t, int64_t t, bool with_null) {
+    ++calls;
+    rows_seen = x_t.size(0);
+    auto base = torch::nn::functional::embedding(x_t, mix) * (double(t) / T);
+    if (!with_null) return base + cond_bias;
+    const int64_t n = x_t.size(0) / 2;
+    return torch::cat({base.narrow(0, 0, n) + cond_bias, base.narrow(0, n, n) + null_bias}, 0);
+  }
+};
+
+TEST(DiffusionSampler, SameSeedSameTokens) {
+  torch::manual_seed(1);
+  MaskAndReplaceSchedule sch(K, T);
+  NoisyPredictor p;
+  X0Predictor predict = [&](const torch::Tensor& x, int64_t t, bool w) { return p(x, t, w); };
+  SamplingOptions o;
+  o.seed = 11;
+  auto a = sample_tokens(sch, predict, 3, L, o), b = sample_tokens(sch, predict, 3, L, o);
+  EXPECT_TRUE(torch::equal(a, b));
+  o.seed = 12;
+  EXPECT_FALSE(torch::equal(a, sample_tokens(sch, predict, 3, L, o)));
+  EXPECT_TRUE((a >= 0).all().item<bool>() && (a < K).all().item<bool>());
+}
+
+TEST(DiffusionSampler, GuidanceRunsOneBatchedPassAndScaleOneIsConditional) {
+  torch::manual_seed(2);
+  MaskAndReplaceSchedule sch(K, T);
+  NoisyPredictor p;
+  X0Predictor predict = [&](const torch::Tensor& x, int64_t t, bool w) { return p(x, t, w); };
+  SamplingOptions o;
+  o.seed = 5;
+  o.guidance = 1.0;
+  auto plain = sample_tokens(sch, predict, 3, L, o);
+  EXPECT_EQ(p.rows_seen, 3);
+  p.calls = 0;
+  o.guidance = 1.0 + 1e-7;  // takes the guided path, which at s -> 1 must reduce to the conditional
+  auto guided_one = sample_tokens(sch, predict, 3, L, o);
+  EXPECT_EQ(p.rows_seen, 6);
+  EXPECT_EQ(p.calls, T);  // one forward pass per step for both halves
+  EXPECT_TRUE(torch::equal(plain, guided_one));
+  o.guidance = 4.0;
+  EXPECT_FALSE(torch::equal(plain, sample_tokens(sch, predict, 3, L, o)));
+}
+
+TEST(DiffusionSampler, CancelsThroughTheProgressCallback) {
+  MaskAndReplaceSchedule sch(K, T);
+  X0Predictor predict = [&](const torch::Tensor& x, int64_t, bool) { return torch::zeros({x.size(0), x.size(1), K}); };
+  int64_t calls = 0;
+  ProgressFn stop_at_3 = [&](int64_t done, int64_t total, const std::string&) {
+    EXPECT_EQ(total, T);
+    ++calls;
+    return done < 3;
+  };
+  SamplingOptions o;
+  EXPECT_THROW(sample_tokens(sch, predict, 1, L, o, stop_at_3), Cancelled);
+  EXPECT_EQ(calls, 3);
+  EXPECT_THROW(sample_tokens(sch, predict, 0, L, o), std::invalid_argument);
+  o.steps = T + 1;
+  EXPECT_THROW(sample_tokens(sch, predict, 1, L, o), std::invalid_argument);
+}
+
+DiffusionConfig tiny_config() {
+  DiffusionConfig c;
+  c.text.vocab_size = 10;
+  c.text.width = 16;
+  c.text.layers = 1;
+  c.text.heads = 2;
+  c.denoiser.num_codes = K;
+  c.denoiser.max_tokens = L;
+  c.denoiser.steps = T;
+  c.denoiser.width = 16;
+  c.denoiser.layers = 2;
+  c.denoiser.heads = 2;
+  c.denoiser.context_width = 16;
+  c.min_tokens = 2;
+  return c;
+}
+
+TEST(Denoiser, PaddingNeitherAttendedToNorChangesTheOutput) {
+  torch::manual_seed(4);
+  MotionDiffusion model(tiny_config());
+  model->eval();
+  auto x = torch::randint(0, K + 1, {1, 6}, torch::kLong);
+  auto t = torch::tensor({7}, torch::kLong);
+  auto text = model->condition({{4, 5, 6}});
+  auto short_out = model->forward(x, t, torch::ones({1, 6}, torch::kBool), text);
+  auto padded_x = torch::cat({x, torch::full({1, 3}, K, torch::kLong)}, 1);
+  auto valid = torch::cat({torch::ones({1, 6}, torch::kBool), torch::zeros({1, 3}, torch::kBool)}, 1);
+  auto padded_out = model->forward(padded_x, t, valid, text);
+  EXPECT_EQ(padded_out.sizes(), (std::vector<int64_t>{1, 9, K}));
+  EXPECT_TRUE(torch::allclose(short_out, padded_out.narrow(1, 0, 6), 1e-4, 1e-5));
+  // A padded caption reads like the unpadded one; the null condition differs from both.
+  auto padded_text = model->condition({{4, 5, 6}, {4}});
+  auto rows = model->forward(x.expand({2, 6}), t.expand({2}), torch::ones({2, 6}, torch::kBool), padded_text);
+  EXPECT_TRUE(torch::allclose(rows[0], short_out[0], 1e-4, 1e-5));
+  auto one_word = model->forward(x, t, torch::ones({1, 6}, torch::kBool), model->condition({{4}}));
+  EXPECT_TRUE(torch::allclose(rows[1], one_word[0], 1e-4, 1e-5));
+  auto null_out = model->forward(x, t, torch::ones({1, 6}, torch::kBool), model->condition({{}}));
+  EXPECT_FALSE(torch::allclose(null_out, short_out, 1e-3, 1e-3));
+  auto dropped = model->forward(x, t, torch::ones({1, 6}, torch::kBool), model->condition({{4, 5, 6}}, {true}));
+  EXPECT_TRUE(torch::allclose(dropped, null_out, 1e-5, 1e-6));
+}
+
+TEST(Denoiser, RejectsBadInput) {
+  MotionDiffusion model(tiny_config());
+  auto text = model->condition({{4}});
+  EXPECT_THROW(model->forward(torch::zeros({1, L + 1}, torch::kLong), torch::tensor({1}), torch::ones({1, L + 1}, torch::kBool), text),
+               std::invalid_argument);
+  EXPECT_THROW(model->condition({{42}}), std::invalid_argument);
+  auto bad = tiny_config();
+  bad.denoiser.heads = 3;
+  EXPECT_THROW(MotionDiffusion{bad}, std::invalid_argument);
+  bad = tiny_config();
+  bad.denoiser.context_width = 8;
+  EXPECT_THROW(MotionDiffusion{bad}, std::invalid_argument);
+  EXPECT_THROW(DiffusionConfig::from_json(nlohmann::json{{"denoiser", 1}}), std::exception);
+}
+
+}  // namespace
+}  // namespace moddm
