@@ -1,0 +1,225 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "models/model_file.h"
+#include "models/quantizer.h"
+#include "models/vqvae.h"
+#include "motion/npy.h"
+
+namespace fs = std::filesystem;
+using namespace moddm;
+
+namespace {
+
+VqConfig tiny_config() {
+  VqConfig c;
+  c.width = 16;
+  c.code_dim = 8;
+  c.codebook_size = 16;
+  return c;
+}
+
+fs::path temp_dir(const std::string& name) {
+  fs::path p = fs::temp_directory_path() / ("moddm_test_vqvae_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+// A trained-looking model: codebook initialised from one forward pass in training mode.
+VqVae initialised_model(const VqConfig& config) {
+  torch::manual_seed(7);
+  VqVae model(config);
+  model->train();
+  model->forward(torch::randn({2, 16, kFeatureDim}));
+  model->eval();
+  return model;
+}
+
+torch::Tensor stats(double value) { return torch::full({kFeatureDim}, value); }
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::runtime_error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST(Quantizer, PicksNearestCodeLikeBruteForce) {
+  torch::manual_seed(1);
+  Quantizer q(32, 6);
+  q->initialise(torch::randn({64, 6}));
+  torch::Tensor x = torch::randn({200, 6});
+  torch::Tensor idx = q->nearest(x);
+  for (int64_t i = 0; i < x.size(0); ++i) {
+    torch::Tensor d = (q->codebook() - x[i]).pow(2).sum(1);
+    EXPECT_EQ(idx[i].item<int64_t>(), d.argmin().item<int64_t>()) << "row " << i;
+  }
+}
+
+TEST(Quantizer, InitialisesCodebookFromFirstBatch) {
+  torch::manual_seed(2);
+  Quantizer q(8, 4);
+  EXPECT_FALSE(q->initialised());
+  torch::Tensor flat = torch::randn({20, 4});
+  q->initialise(flat);
+  ASSERT_TRUE(q->initialised());
+  for (int64_t k = 0; k < 8; ++k)
+    EXPECT_EQ((flat - q->codebook()[k]).abs().sum(1).min().item<float>(), 0.0f) << "code " << k;
+  Quantizer small(8, 4);
+  small->initialise(flat.narrow(0, 0, 3));  // fewer rows than codes: rows repeat
+  for (int64_t k = 0; k < 8; ++k)
+    EXPECT_EQ((flat.narrow(0, 0, 3) - small->codebook()[k]).abs().sum(1).min().item<float>(), 0.0f);
+}
+
+TEST(Quantizer, EmaUpdateMatchesHandComputation) {
+  Quantizer q(3, 2, /*decay=*/0.5);
+  {
+    torch::NoGradGuard g;
+    q->ema_sum().copy_(torch::tensor({{4.0f, 0.0f}, {0.0f, 4.0f}, {-4.0f, -4.0f}}));
+    q->ema_count().copy_(torch::tensor({2.0f, 2.0f, 4.0f}));
+  }
+  torch::Tensor x = torch::tensor({{1.0f, 1.0f}, {3.0f, 1.0f}, {0.0f, 2.0f}, {1.0f, 3.0f}});
+  torch::Tensor idx = torch::tensor({0, 0, 1, 1}, torch::kLong);
+  q->update_codebook(x, idx);
+  // count: 0.5*[2,2,4] + 0.5*[2,2,0] = [2,2,2]; sum: 0.5*old + 0.5*[[4,2],[1,5],[0,0]]
+  torch::Tensor count = torch::tensor({2.0f, 2.0f, 2.0f});
+  torch::Tensor sum = torch::tensor({{4.0f, 1.0f}, {0.5f, 4.5f}, {-2.0f, -2.0f}});
+  EXPECT_TRUE(torch::allclose(q->ema_count(), count));
+  EXPECT_TRUE(torch::allclose(q->ema_sum(), sum));
+  EXPECT_TRUE(torch::allclose(q->codebook(), sum / count.unsqueeze(1)));
+}
+
+TEST(Quantizer, ResetsDeadCodeToBatchOutput) {
+  torch::manual_seed(3);
+  Quantizer q(3, 2, 0.5);
+  {
+    torch::NoGradGuard g;
+    q->ema_sum().copy_(torch::tensor({{4.0f, 0.0f}, {0.0f, 4.0f}, {9.0f, 9.0f}}));
+    q->ema_count().copy_(torch::tensor({2.0f, 2.0f, 1.0f}));  // code 2 gets nothing: 0.5 < 1 -> dead
+  }
+  torch::Tensor x = torch::tensor({{1.0f, 1.0f}, {3.0f, 1.0f}, {0.0f, 2.0f}, {1.0f, 3.0f}});
+  q->update_codebook(x, torch::tensor({0, 0, 1, 1}, torch::kLong));
+  torch::Tensor code = q->codebook()[2];
+  EXPECT_EQ((x - code).abs().sum(1).min().item<float>(), 0.0f) << "dead code must become a batch row";
+  EXPECT_FLOAT_EQ(q->ema_count()[2].item<float>(), 1.0f);
+  EXPECT_FLOAT_EQ(q->ema_count()[0].item<float>(), 2.0f);  // live codes keep their statistics
+}
+
+TEST(VqVae, ShapesAndStraightThroughGradientsReachEncoder) {
+  VqVae model = initialised_model(tiny_config());
+  model->train();
+  torch::Tensor x = torch::randn({3, 32, kFeatureDim});
+  auto [recon, loss] = model->forward(x);
+  EXPECT_EQ(recon.sizes(), x.sizes());
+  loss.total.backward();
+  bool encoder_grad = false;
+  for (const auto& p : model->named_parameters())
+    if (p.key().rfind("encoder.0.", 0) == 0 && p.value().grad().defined() &&
+        p.value().grad().abs().sum().item<double>() > 0)
+      encoder_grad = true;
+  EXPECT_TRUE(encoder_grad) << "the reconstruction loss must reach the first encoder layer";
+  model->eval();
+  EXPECT_EQ(model->encode(x).sizes(), (std::vector<int64_t>{3, 8}));
+  EXPECT_THROW(model->encode(torch::randn({1, 30, kFeatureDim})), std::invalid_argument);
+  EXPECT_THROW(model->decode(torch::full({1, 2}, 16, torch::kLong)), std::invalid_argument);
+}
+
+TEST(VqConfig, RoundTripsAndRejectsBadValues) {
+  VqConfig c = tiny_config();
+  VqConfig back = VqConfig::from_json(c.to_json());
+  EXPECT_EQ(back.to_json(), c.to_json());
+  nlohmann::json j = c.to_json();
+  j["codebook_size"] = 1;
+  EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("codebook_size"), std::string::npos);
+  j.erase("width");
+  EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("width"), std::string::npos);
+}
+
+TEST(ModelFile, SaveLoadGivesBitIdenticalOutputs) {
+  fs::path dir = temp_dir("roundtrip");
+  VqVae model = initialised_model(tiny_config());
+  torch::Tensor mean = torch::randn({kFeatureDim}), std = torch::rand({kFeatureDim}) + 0.5;
+  save_vqvae(dir.string(), model, mean, std, {{"iterations", 1}});
+  MotionTokenizer tok = MotionTokenizer::load(dir.string());
+  EXPECT_EQ(tok.codebook_size(), 16);
+  torch::Tensor raw = torch::randn({2, 24, kFeatureDim});
+  torch::NoGradGuard g;
+  torch::Tensor expected_tokens = model->encode((raw - mean) / std);
+  torch::Tensor tokens = tok.encode_batch(raw);
+  EXPECT_TRUE(torch::equal(tokens, expected_tokens));
+  EXPECT_TRUE(torch::equal(tok.decode_batch(tokens), model->decode(tokens) * std + mean));
+  // The Eigen path crops to a multiple of 4 and agrees with the batch path.
+  torch::Tensor one = raw[0].to(torch::kFloat64).contiguous();
+  Features f = Eigen::Map<const Features>(one.data_ptr<double>(), 24, kFeatureDim);
+  std::vector<int64_t> t = tok.encode(f.topRows(23));
+  ASSERT_EQ(t.size(), 5u);
+  for (size_t i = 0; i < t.size(); ++i) EXPECT_EQ(t[i], tokens[0][i].item<int64_t>());
+  EXPECT_EQ(tok.decode(t).rows(), 20);
+  fs::remove_all(dir);
+}
+
+TEST(ModelFile, HalfPrecisionExportLoadsAndStaysClose) {
+  fs::path dir = temp_dir("half");
+  VqVae model = initialised_model(tiny_config());
+  save_vqvae(dir.string(), model, stats(0), stats(1), {}, /*half=*/true);
+  EXPECT_EQ(model_file::load_tensors((dir / kVqWeights).string()).begin()->second.scalar_type(), torch::kFloat16);
+  MotionTokenizer tok = MotionTokenizer::load(dir.string());
+  torch::Tensor tokens = torch::arange(16, torch::kLong).view({1, 16});
+  torch::NoGradGuard g;
+  EXPECT_LT((tok.decode_batch(tokens) - model->decode(tokens)).abs().max().item<double>(), 0.05);
+  fs::remove_all(dir);
+}
+
+TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
+  fs::path dir = temp_dir("damaged");
+  VqVae model = initialised_model(tiny_config());
+  save_vqvae(dir.string(), model, stats(0), stats(1), {});
+  const fs::path manifest = dir / kVqManifest, weights = dir / kVqWeights;
+  nlohmann::json good;
+  std::ifstream(manifest) >> good;
+  auto write_manifest = [&](const nlohmann::json& j) { std::ofstream(manifest) << j.dump(); };
+  auto load_error = [&] { return error_of([&] { MotionTokenizer::load(dir.string()); }); };
+
+  nlohmann::json j = good;
+  j["format"] = "moddm-diffusion";
+  write_manifest(j);
+  EXPECT_NE(load_error().find("expected 'moddm-vqvae'"), std::string::npos) << load_error();
+  j = good;
+  j["format_version"] = 2;
+  write_manifest(j);
+  EXPECT_NE(load_error().find("newer"), std::string::npos) << load_error();
+  j["format_version"] = 0;
+  write_manifest(j);
+  EXPECT_NE(load_error().find("older"), std::string::npos) << load_error();
+  j = good;
+  j["config"]["width"] = 24;
+  write_manifest(j);
+  EXPECT_NE(load_error().find("has shape"), std::string::npos) << load_error();
+  std::ofstream(manifest) << "{ not json";
+  EXPECT_NE(load_error().find("not valid JSON"), std::string::npos) << load_error();
+  write_manifest(good);
+  EXPECT_EQ(load_error(), "");
+
+  std::string bytes;
+  {
+    std::ifstream in(weights, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  std::ofstream(weights, std::ios::binary | std::ios::trunc) << bytes.substr(0, bytes.size() / 2);
+  EXPECT_NE(load_error().find("truncated or corrupt"), std::string::npos) << load_error();
+  std::string garbage = bytes;
+  for (size_t i = 0; i < garbage.size(); i += 7) garbage[i] = static_cast<char>(garbage[i] ^ 0x5a);
+  std::ofstream(weights, std::ios::binary | std::ios::trunc) << garbage;
+  EXPECT_NE(load_error().find("truncated or corrupt"), std::string::npos) << load_error();
+  fs::remove(weights);
+  EXPECT_NE(load_error().find("missing weight file"), std::string::npos) << load_error();
+  fs::remove_all(dir);
+  EXPECT_NE(load_error().find("no model manifest"), std::string::npos) << load_error();
+}
