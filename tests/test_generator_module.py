@@ -1,0 +1,86 @@
+"""The native Generator: a tiny model trained here with the `moddm` CLI on synthetic data, then sampled."""
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+WORDS = ["walks", "jumps"]
+
+
+def _moddm_binary():
+    build = os.environ.get("MODDM_BUILD_DIR")
+    path = os.path.join(build, "native", "cli", "moddm") if build else None
+    if not path or not os.path.exists(path):
+        pytest.skip("set MODDM_BUILD_DIR to a build with the moddm CLI (ctest does)")
+    return path
+
+
+@pytest.fixture(scope="module")
+def model_dir(tmp_path_factory):
+    moddm = _moddm_binary()
+    root = tmp_path_factory.mktemp("generator")
+    data, model = root / "data", root / "model"
+    (data / "new_joint_vecs").mkdir(parents=True)
+    (data / "texts").mkdir()
+    rng = np.random.default_rng(0)
+    ids = []
+    for i in range(16):
+        frames = 48 + 4 * (i % 4)
+        f = (np.sin(np.arange(frames)[:, None] * 0.2 * (1 + i % 2)) + 0.05 * rng.standard_normal((frames, 263)))
+        np.save(data / "new_joint_vecs" / f"c{i}.npy", f.astype(np.float32))
+        (data / "texts" / f"c{i}.txt").write_text(f"a person {WORDS[i % 2]} forward#a/DET#0.0#0.0\n")
+        ids.append(f"c{i}")
+    (data / "train.txt").write_text("\n".join(ids[:12]) + "\n")
+    (data / "val.txt").write_text("\n".join(ids[12:]) + "\n")
+    np.save(data / "Mean.npy", np.zeros(263, np.float32))
+    np.save(data / "Std.npy", np.ones(263, np.float32))
+    common = ["--data", str(data), "--model", str(model), "--batch", "8"]
+    subprocess.run([moddm, "train", "vq", *common, "--iterations", "2", "--width", "16", "--code-dim", "8",
+                    "--codes", "16", "--val-every", "2", "--window", "32"], check=True, capture_output=True)
+    subprocess.run([moddm, "train", "diffusion", *common, "--iterations", "10", "--width", "32", "--layers", "1",
+                    "--heads", "2", "--text-width", "32", "--text-layers", "1", "--steps", "20", "--val-every", "10",
+                    "--val-samples", "16"], check=True, capture_output=True)
+    return str(model)
+
+
+def test_generate_shapes_info_and_vocabulary(moddm_native, model_dir):
+    g = moddm_native.Generator(model_dir)
+    out = g.generate("a person jumps forward", 2.4, steps=5, seed=3, count=2)
+    assert out.dtype == np.float32 and out.shape == (2, 48, 263)
+    assert np.isfinite(out).all()
+    assert "jumps" in g.vocabulary
+    info = g.info
+    assert info["fps"] == 20 and info["steps"] == 20
+    assert info["limits"]["max_seconds"] == pytest.approx(9.8)
+    assert info["training"]["step"] == 10
+    joints = g.joints(out[0])
+    assert joints.shape == (48, 22, 3)
+
+
+def test_same_seed_same_motion_and_unconditional(moddm_native, model_dir):
+    g = moddm_native.Generator(model_dir)
+    a = g.generate("a person walks forward", 3.0, steps=4, seed=9)
+    b = g.generate("a person walks forward", 3.0, steps=4, seed=9)
+    np.testing.assert_array_equal(a, b)
+    assert g.generate("", 2.0, steps=4).shape == (1, 40, 263)
+
+
+def test_progress_cancel_and_word_mappings(moddm_native, model_dir):
+    g = moddm_native.Generator(model_dir)
+    seen = []
+    g.generate("a person hops forward", 2.0, steps=4, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert [m["word"] for m in g.last_word_mappings] == ["hops"]
+    with pytest.raises(moddm_native.Cancelled):
+        g.generate("a person walks", 2.0, steps=4, progress=lambda done, total: done < 2)
+
+
+def test_bad_input(moddm_native, model_dir, tmp_path):
+    g = moddm_native.Generator(model_dir)
+    with pytest.raises(ValueError, match="outside what this model supports"):
+        g.generate("a person walks", 30.0)
+    with pytest.raises(ValueError):
+        g.generate("a person walks", 3.0, steps=500)
+    with pytest.raises(RuntimeError):
+        moddm_native.Generator(str(tmp_path / "missing"))
