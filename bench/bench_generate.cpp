@@ -1,0 +1,47 @@
+// Time to generate an 8-second motion (40 tokens) with a trained model: all T steps and 25-step strided
+// sampling, with guidance (one batched pass of 2 rows per step) and without.
+// Usage: bench_generate [MODEL_DIR (default models/default)] [--threads N]
+#include <chrono>
+#include <cstdio>
+#include <string>
+
+#include "models/motion_generator.h"
+
+int main(int argc, char** argv) {
+  std::string dir = "models/default";
+  int threads = 1;
+  for (int i = 1; i < argc; ++i) {
+    std::string a = argv[i];
+    if (a == "--threads" && i + 1 < argc) threads = std::stoi(argv[++i]);
+    else dir = a;
+  }
+  try {
+    torch::set_num_threads(threads);
+    auto generator = moddm::MotionGenerator::load(dir);
+    const int64_t T = generator->schedule().steps();
+    std::printf("model %s: T = %lld, %lld codes, denoiser width %lld x %lld layers; %d thread(s)\n", dir.c_str(),
+                (long long)T, (long long)generator->config().denoiser.num_codes,
+                (long long)generator->config().denoiser.width, (long long)generator->config().denoiser.layers, threads);
+    std::printf("%-10s %-9s %-7s %10s %12s\n", "steps", "guidance", "count", "seconds", "ms/step");
+    moddm::GenerationRequest warm;
+    warm.prompt = "a person walks forward";
+    warm.seconds = 8.0;
+    warm.sampling.steps = 5;
+    generator->generate(warm);  // first-call allocations out of the timings
+    for (int64_t steps : {T, int64_t(25)}) {
+      for (double guidance : {4.0, 1.0}) {
+        moddm::GenerationRequest req = warm;
+        req.sampling.steps = steps;
+        req.sampling.guidance = guidance;
+        auto start = std::chrono::steady_clock::now();
+        generator->generate(req);
+        double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+        std::printf("%-10lld %-9.1f %-7d %10.3f %12.2f\n", (long long)steps, guidance, 1, s, 1000.0 * s / double(steps));
+      }
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "bench_generate: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}
