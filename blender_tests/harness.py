@@ -12,7 +12,14 @@ FIXTURE = os.path.join(SOURCE_DIR, "..", "shared", "fixtures", "humanml3d", "012
 sys.path.insert(0, os.path.join(SOURCE_DIR, "addon"))
 
 addon_utils.enable("moddm", default_set=True)
-from moddm import native  # noqa: E402,F401  (re-exported to the tests)
+from moddm import generation, native  # noqa: E402,F401  (re-exported to the tests)
+
+# A trained model: MODDM_MODEL_DIR, else the one the add-on ships with (tests that need it skip without it).
+MODEL_DIR = os.environ.get("MODDM_MODEL_DIR") or generation.default_model_dir()
+
+
+def have_generator():
+    return hasattr(native.module(), "Generator") and os.path.isdir(MODEL_DIR)
 
 
 def fixture_features():

@@ -6,9 +6,7 @@ import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
-from harness import SOURCE_DIR, Suite, native  # noqa: E402
-
-from moddm import generation  # noqa: E402
+from harness import MODEL_DIR, SOURCE_DIR, Suite, have_generator  # noqa: E402
 
 BATCH = os.path.join(SOURCE_DIR, "addon", "moddm", "batch.py")
 
@@ -29,7 +27,7 @@ def test_three_prompts_one_invalid():
                 "a person waves with the right hand,60,2\n"
                 "a person jumps up,2.4,3\n")
     out = os.path.join(folder, "out")
-    result = run_batch("--prompts", prompts, "--out", out, "--format", "bvh", "--steps", "10")
+    result = run_batch("--prompts", prompts, "--out", out, "--format", "bvh", "--steps", "10", "--model", MODEL_DIR)
     assert result.returncode == 1, (result.returncode, result.stderr[-2000:])
     files = sorted(os.listdir(out))
     assert len(files) == 2 and all(f.endswith(".bvh") for f in files), files
@@ -56,9 +54,9 @@ def test_no_model():
 suite = Suite("test_batch")
 suite.run(test_missing_prompt_file)
 suite.run(test_no_model)
-model_dir = generation.default_model_dir()
-if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
+if have_generator():
     suite.run(test_three_prompts_one_invalid)
 else:
-    suite.skip(test_three_prompts_one_invalid, f"needs _moddm.Generator and a trained model in {model_dir}")
+    suite.skip(test_three_prompts_one_invalid,
+               f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")
 suite.finish()

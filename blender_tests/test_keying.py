@@ -5,7 +5,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import Suite, fixture_features, native, world_heads  # noqa: E402
+from harness import MODEL_DIR, Suite, fixture_features, have_generator, native, world_heads  # noqa: E402
 from mathutils import Matrix, Vector  # noqa: E402
 
 from moddm import contacts, generation  # noqa: E402
@@ -233,7 +233,7 @@ def test_preset_mappings():
 
 def test_generated_motion_keys_reproduce_joints():
     request = generation.Request("a person walks forward and turns around", seconds=4.0, steps=20, seed=3)
-    features = generation.generate(request, generation.resolve_model_dir())[0]
+    features = generation.generate(request, MODEL_DIR)[0]
     obj = create_reference_armature(bpy.context)
     binding = RigBinding(obj)
     generation.apply_features(bpy.context.scene, binding, features, request.prompt, False)
@@ -251,7 +251,12 @@ def test_generate_operator_variations():
     settings = bpy.context.scene.moddm
     settings.prompt, settings.seconds, settings.variations, settings.steps = "a person jumps", 2.4, 2, 10
     settings.target = obj
-    assert bpy.ops.moddm.generate() == {'FINISHED'}
+    preferences = bpy.context.preferences.addons["moddm"].preferences
+    preferences.model_dir = MODEL_DIR
+    try:
+        assert bpy.ops.moddm.generate() == {'FINISHED'}
+    finally:
+        preferences.model_dir = ""
     names = sorted(a.name for a in bpy.data.actions if a != old)
     assert names == ["a person jumps #1", "a person jumps #2"], names
     assert obj.animation_data.action.name == "a person jumps #1" and old.use_fake_user
@@ -266,7 +271,7 @@ def test_cancel_through_progress():
         return done < 2
     request = generation.Request("a person walks", seconds=2.4, steps=20)
     try:
-        generation.generate(request, generation.resolve_model_dir(), progress)
+        generation.generate(request, MODEL_DIR, progress)
     except generation.ModdmError as error:
         assert "cancel" in str(error).lower(), error
     else:
@@ -279,11 +284,10 @@ for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_e
              test_resample_to_scene_rate, test_foot_contacts_pin_planted_feet, test_retarget_mixamo_rig,
              test_preset_mappings):
     suite.run(test)
-model_dir = generation.default_model_dir()
 for test in (test_generated_motion_keys_reproduce_joints, test_generate_operator_variations,
              test_cancel_through_progress):
-    if hasattr(native.module(), "Generator") and os.path.isdir(model_dir):
+    if have_generator():
         suite.run(test)
     else:
-        suite.skip(test, f"needs _moddm.Generator and a trained model in {model_dir}")
+        suite.skip(test, f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")
 suite.finish()
