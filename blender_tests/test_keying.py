@@ -263,6 +263,13 @@ def test_generate_operator_variations():
     assert bpy.context.scene.frame_end == 48 and bpy.context.scene.render.fps == 20
 
 
+def test_unknown_words_reported():
+    generation.generate(generation.Request("a person zigzagsqx quickly", seconds=2.4, steps=5), MODEL_DIR)
+    report = generation.word_report(MODEL_DIR)
+    assert "'zigzagsqx'" in report, report
+    print(f"  {report}")
+
+
 def test_cancel_through_progress():
     calls = []
 
@@ -285,7 +292,7 @@ for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_e
              test_preset_mappings):
     suite.run(test)
 for test in (test_generated_motion_keys_reproduce_joints, test_generate_operator_variations,
-             test_cancel_through_progress):
+             test_unknown_words_reported, test_cancel_through_progress):
     if have_generator():
         suite.run(test)
     else:

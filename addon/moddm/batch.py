@@ -106,7 +106,8 @@ def main(argv):
             print(f"{label}: FAILED: {error}", flush=True)
             continue
         written.append(path)
-        print(f"{label}: {path} ({time.perf_counter() - begin:.1f} s)", flush=True)
+        words = generation.word_report(model_dir)
+        print(f"{label}: {path} ({time.perf_counter() - begin:.1f} s){'; ' + words if words else ''}", flush=True)
     print(f"moddm batch: {len(written)} written, {len(failed)} failed, {time.perf_counter() - started:.1f} s "
           f"-> {args.out}")
     for line, prompt, error in failed:

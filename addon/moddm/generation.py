@@ -89,6 +89,14 @@ def generate(request, model_dir, progress=None):
     return np.asarray(features, dtype=np.float32)
 
 
+def word_report(model_dir):
+    """How the last prompt's words outside the model's vocabulary were read ("" when all were known)."""
+    mappings = getattr(generator(model_dir), "last_word_mappings", [])
+    words = [f"'{m['word']}' as '{m['mapped_to']}'" if m["mapped_to"] not in ("", "<unk>") else f"'{m['word']}' unknown"
+             for m in mappings]
+    return f"words read: {', '.join(words)}" if words else ""
+
+
 def action_name(prompt, index=0, count=1):
     name = " ".join(prompt.split())[:56]
     return name if count == 1 else f"{name} #{index + 1}"

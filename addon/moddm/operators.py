@@ -83,8 +83,9 @@ class MODDM_OT_generate(bpy.types.Operator):
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, f"{len(actions)} action(s) '{actions[0].name}' in {time.perf_counter() - started:.1f} s; "
-                              f"{binding.report()}")
+        self.report({'INFO'}, "; ".join(filter(None, (
+            f"{len(actions)} action(s) '{actions[0].name}' in {time.perf_counter() - started:.1f} s",
+            binding.report(), generation.word_report(model_dir)))))
         return {'FINISHED'}
 
     def invoke(self, context, _event):
@@ -146,7 +147,8 @@ class MODDM_OT_generate(bpy.types.Operator):
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, f"{len(actions)} action(s) '{actions[0].name}'; {binding.report()}")
+        self.report({'INFO'}, "; ".join(filter(None, (f"{len(actions)} action(s) '{actions[0].name}'", binding.report(),
+                                                       generation.word_report(job.model_dir)))))
         return {'FINISHED'}
 
 
