@@ -36,7 +36,7 @@ struct EvalOptions {
   int64_t mm_generations = 30;
   int mm_pairs = 10;
   uint64_t seed = 0;
-  int threads = 2;
+  int threads = 1;  // see EvaluatorTrainOptions::threads
 };
 
 struct MetricRow {

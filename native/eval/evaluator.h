@@ -100,11 +100,12 @@ std::pair<int64_t, int64_t> caption_rows(const MotionClip& clip, const Caption& 
 struct EvaluatorTrainOptions {
   std::string data_dir, out_dir;
   uint64_t seed = 1234;
-  int64_t iterations = 3000;
+  int64_t iterations = 800;  // about 0.3-0.7 s each on the 2-core machine: within 10 minutes
   int64_t batch = 64;
   double learning_rate = 1e-3;
   double classifier_weight = 0.5;  // weight of each cross-entropy (action, style) next to InfoNCE
-  int threads = 2;
+  // One ATen thread: measured on the shared 2-core machine, 2 threads took 8 s per iteration against 0.7 s.
+  int threads = 1;
   EvaluatorConfig config;  // architecture; words/actions/styles are filled from the data
 };
 
