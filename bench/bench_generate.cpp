@@ -6,6 +6,7 @@
 #include <string>
 
 #include "models/motion_generator.h"
+#include "models/torch_runtime.h"
 
 int main(int argc, char** argv) {
   std::string dir = "models/default";
@@ -16,7 +17,7 @@ int main(int argc, char** argv) {
     else dir = a;
   }
   try {
-    torch::set_num_threads(threads);
+    moddm::configure_torch_threads(threads);
     auto generator = moddm::MotionGenerator::load(dir);
     const int64_t T = generator->schedule().steps();
     std::printf("model %s: T = %lld, %lld codes, denoiser width %lld x %lld layers; %d thread(s)\n", dir.c_str(),

@@ -5,6 +5,7 @@
 
 #include "cli/command.h"
 #include "models/motion_generator.h"
+#include "models/torch_runtime.h"
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
 #include "motion/reference_bvh.h"
@@ -43,7 +44,7 @@ int run(const std::vector<std::string>& argv) {
   req.sampling.truncation = args.get_double("truncation", req.sampling.truncation);
   req.sampling.seed = uint64_t(args.get_int("seed", 0));
   const std::string model_dir = args.get("model", moddm::default_model_dir());
-  torch::set_num_threads(std::max(1, args.get_int("threads", 1)));
+  moddm::configure_torch_threads(std::max(1, args.get_int("threads", 1)));
 
   auto generator = moddm::MotionGenerator::load(model_dir);
   req.seconds = double(generator->tokens_for_seconds(req.seconds) * generator->config().frames_per_token) /
