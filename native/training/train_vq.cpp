@@ -89,20 +89,19 @@ Checkpoint load_checkpoint(const std::string& path, VqVae& model, torch::optim::
     model_file::assign_module_tensors(*model, tensors, path);
     archive.read("optimizer", optim);
     optimizer.load(optim);
-    torch::Tensor t;
-    archive.read("step", t);
-    c.step = t.item<int64_t>();
-    archive.read("seconds", t);
-    c.seconds = t.item<double>();
-    archive.read("best_mpjpe", t);
-    c.best_mpjpe = t.item<double>();
-    archive.read("best_step", t);
-    c.best_step = t.item<int64_t>();
-    archive.read("torch_rng", t);
+    // A fresh tensor per read: InputArchive::read into a defined tensor resizes it in place, which fails.
+    const auto read = [&archive](const char* key) {
+      torch::Tensor t;
+      archive.read(key, t);
+      return t;
+    };
+    c.step = read("step").item<int64_t>();
+    c.seconds = read("seconds").item<double>();
+    c.best_mpjpe = read("best_mpjpe").item<double>();
+    c.best_step = read("best_step").item<int64_t>();
     at::Generator generator = at::detail::getDefaultCPUGenerator();  // a handle sharing the default generator
-    generator.set_state(t);
-    archive.read("sampler_rng", t);
-    sampler.set_state(tensor_string(t));
+    generator.set_state(read("torch_rng"));
+    sampler.set_state(tensor_string(read("sampler_rng")));
   } catch (const c10::Error& e) {
     throw std::runtime_error("checkpoint " + path + " is truncated or corrupt (" +
                              std::string(e.what_without_backtrace()).substr(0, 160) +

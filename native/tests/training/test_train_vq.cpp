@@ -1,0 +1,201 @@
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "motion/npy.h"
+#include "training/motion_dataset.h"
+#include "training/train_vq.h"
+
+namespace fs = std::filesystem;
+using namespace moddm;
+
+namespace {
+
+const std::string kFixtures = MODDM_FIXTURES;
+
+// A tiny dataset in HumanML3D layout, cut from the fixture clip (170 x 263): 6 overlapping clips,
+// 4 for training and 2 for validation.
+fs::path make_tiny_dataset(const std::string& name) {
+  fs::path dir = fs::temp_directory_path() / ("moddm_test_vq_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  fs::create_directories(dir / "new_joint_vecs");
+  fs::create_directories(dir / "texts");
+  NpyArray clip = read_npy(kFixtures + "/012314_new_joint_vecs.npy");
+  const std::vector<std::pair<int, int>> ranges{{0, 120}, {20, 150}, {40, 170}, {0, 90}, {60, 170}, {10, 110}};
+  std::ofstream train(dir / "train.txt"), val(dir / "val.txt");
+  for (size_t i = 0; i < ranges.size(); ++i) {
+    auto [a, b] = ranges[i];
+    NpyArray part;
+    part.shape = {b - a, kFeatureDim};
+    part.data.assign(clip.data.begin() + a * kFeatureDim, clip.data.begin() + b * kFeatureDim);
+    std::string id = "clip" + std::to_string(i);
+    write_npy((dir / "new_joint_vecs" / (id + ".npy")).string(), part);
+    std::ofstream(dir / "texts" / (id + ".txt"))
+        << "a person walks forward#a/DET person/NOUN walk/VERB forward/ADV#0.0#0.0\n"
+        << "then turns#then/ADV turn/VERB#1.5#3.0\n";
+    (i < 4 ? train : val) << id << "\n";
+  }
+  fs::copy_file(kFixtures + "/Mean.npy", dir / "Mean.npy");
+  fs::copy_file(kFixtures + "/Std.npy", dir / "Std.npy");
+  return dir;
+}
+
+std::string load_error(const fs::path& dir, const std::string& split = "train") {
+  try {
+    MotionDataset::load(dir.string(), split);
+  } catch (const std::runtime_error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TrainVqOptions tiny_options(const fs::path& data, const fs::path& model) {
+  TrainVqOptions o;
+  o.data_dir = data.string();
+  o.model_dir = model.string();
+  o.config.width = 32;
+  o.config.code_dim = 16;
+  o.config.codebook_size = 32;
+  o.batch = 16;
+  o.window = 32;
+  o.lr = 2e-3;
+  o.warmup = 10;
+  o.threads = 1;
+  o.val_every = 0;
+  o.checkpoint_every = 0;
+  return o;
+}
+
+}  // namespace
+
+TEST(MotionDataset, LoadsSplitWithCaptionsAndStats) {
+  fs::path dir = make_tiny_dataset("load");
+  MotionDataset ds = MotionDataset::load(dir.string(), "train");
+  ASSERT_EQ(ds.size(), 4u);
+  EXPECT_EQ(ds.total_frames(), 120 + 130 + 130 + 90);
+  EXPECT_EQ(ds.clip(1).id, "clip1");
+  EXPECT_EQ(ds.clip(1).offset, 120);
+  ASSERT_EQ(ds.clip(0).captions.size(), 2u);
+  EXPECT_EQ(ds.clip(0).captions[0].text, "a person walks forward");
+  EXPECT_TRUE(ds.clip(0).captions[0].whole_clip());
+  EXPECT_DOUBLE_EQ(ds.clip(0).captions[1].start_s, 1.5);
+  EXPECT_DOUBLE_EQ(ds.clip(0).captions[1].end_s, 3.0);
+  NpyArray fixture = read_npy(kFixtures + "/012314_new_joint_vecs.npy");
+  Features f = ds.clip_features(1);
+  EXPECT_FLOAT_EQ(static_cast<float>(f(0, 5)), static_cast<float>(fixture.data[20 * kFeatureDim + 5]));
+  EXPECT_EQ(ds.mean().size(0), kFeatureDim);
+  fs::remove_all(dir);
+}
+
+TEST(MotionDataset, RefusesBadInputWithClearMessages) {
+  fs::path dir = make_tiny_dataset("bad");
+  EXPECT_NE(load_error(dir, "nosuch").find("missing split file"), std::string::npos);
+  std::ofstream(dir / "empty.txt") << "\n";
+  EXPECT_NE(load_error(dir, "empty").find("lists no clips"), std::string::npos);
+  std::ofstream(dir / "ghost.txt") << "clip_missing\n";
+  EXPECT_NE(load_error(dir, "ghost").find("has no feature file"), std::string::npos);
+
+  NpyArray wrong;
+  wrong.shape = {10, 100};
+  wrong.data.assign(1000, 0.0);
+  write_npy((dir / "new_joint_vecs" / "wrong.npy").string(), wrong);
+  std::ofstream(dir / "texts" / "wrong.txt") << "x#x#0#0\n";
+  std::ofstream(dir / "wrongsplit.txt") << "wrong\n";
+  EXPECT_NE(load_error(dir, "wrongsplit").find("expected shape"), std::string::npos);
+
+  NpyArray nan;
+  nan.shape = {10, kFeatureDim};
+  nan.data.assign(10 * kFeatureDim, 0.0);
+  nan.data[3 * kFeatureDim + 7] = std::nan("");
+  write_npy((dir / "new_joint_vecs" / "nan.npy").string(), nan);
+  std::ofstream(dir / "texts" / "nan.txt") << "x#x#0#0\n";
+  std::ofstream(dir / "nansplit.txt") << "nan\n";
+  EXPECT_NE(load_error(dir, "nansplit").find("non-finite value at row 3, column 7"), std::string::npos);
+
+  std::ofstream(dir / "texts" / "clip0.txt") << "only two#fields\n";
+  EXPECT_NE(load_error(dir).find("expected 4 '#'-separated fields"), std::string::npos);
+  fs::remove(dir / "Std.npy");
+  EXPECT_NE(load_error(dir).find("Std.npy"), std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST(WindowSampler, DrawsNormalisedWindowsRepeatably) {
+  fs::path dir = make_tiny_dataset("sampler");
+  MotionDataset ds = MotionDataset::load(dir.string(), "train");
+  WindowSampler a(ds, 100, 5), b(ds, 100, 5);
+  EXPECT_EQ(a.eligible_clips(), 3);  // the 90-frame clip is too short
+  torch::Tensor x = a.sample(8);
+  EXPECT_EQ(x.sizes(), (std::vector<int64_t>{8, 100, kFeatureDim}));
+  EXPECT_TRUE(torch::equal(x, b.sample(8)));
+  std::string state = a.state();
+  torch::Tensor next = a.sample(4);
+  b.set_state(state);
+  EXPECT_TRUE(torch::equal(next, b.sample(4)));
+  EXPECT_THROW(WindowSampler(ds, 500, 1), std::runtime_error);
+  fs::remove_all(dir);
+}
+
+TEST(TrainVq, ShortRunLowersReconstructionLossAndSavesModel) {
+  fs::path data = make_tiny_dataset("train"), model = data / "model";
+  TrainVqOptions o = tiny_options(data, model);
+  o.iterations = 120;
+  o.val_every = 60;
+  MotionDatasetOptions vo;
+  vo.captions = false;
+  MotionDataset val = MotionDataset::load(data.string(), "val", vo);
+  torch::manual_seed(o.seed);
+  VqVae untrained(o.config);
+  untrained->train();
+  untrained->forward(WindowSampler(val, 32, 1).sample(16));  // initialise the codebook as training does
+  const double before = validate_vq(untrained, val).reconstruction;
+  TrainVqResult r = train_vq(o);
+  EXPECT_EQ(r.step, 120);
+  EXPECT_FALSE(r.interrupted);
+  // Stated factor: 120 steps take the validation reconstruction loss down at least 2x.
+  EXPECT_LT(r.best.reconstruction * 2.0, before) << "before " << before << " after " << r.best.reconstruction;
+  EXPECT_GT(r.best.usage, 0.0);
+  EXPECT_TRUE(std::isfinite(r.best.mpjpe_mm));
+  MotionTokenizer tok = MotionTokenizer::load(model.string());
+  EXPECT_EQ(tok.manifest()["training"]["iterations"], r.best_step);
+  EXPECT_TRUE(fs::exists(model / kVqTrainLog));
+  EXPECT_TRUE(fs::exists(model / kVqCheckpoint));
+  fs::remove_all(data);
+}
+
+TEST(TrainVq, ResumeContinuesExactlyAndStopSavesCheckpoint) {
+  fs::path data = make_tiny_dataset("resume");
+  TrainVqOptions straight = tiny_options(data, data / "straight");
+  straight.iterations = 12;
+  train_vq(straight);
+
+  TrainVqOptions split = tiny_options(data, data / "split");
+  split.iterations = 12;
+  std::atomic<bool> stop{false};
+  split.stop = &stop;
+  split.progress = [&](int64_t done, int64_t, const std::string&) {
+    if (done == 5) stop = true;
+    return true;
+  };
+  TrainVqResult first = train_vq(split);
+  EXPECT_TRUE(first.interrupted);
+  EXPECT_EQ(first.step, 5);
+  stop = false;
+  split.progress = nullptr;
+  split.resume = true;
+  TrainVqResult second = train_vq(split);
+  EXPECT_EQ(second.step, 12);
+
+  torch::serialize::InputArchive aa, ba, am, bm;
+  aa.load_from((data / "straight" / kVqCheckpoint).string());
+  ba.load_from((data / "split" / kVqCheckpoint).string());
+  aa.read("model", am);
+  ba.read("model", bm);
+  for (const std::string& key : am.keys()) {
+    torch::Tensor x, y;
+    am.read(key, x);
+    bm.read(key, y);
+    EXPECT_TRUE(torch::equal(x, y)) << key << " differs after stop + resume";
+  }
+  fs::remove_all(data);
+}
