@@ -1,10 +1,25 @@
 #include "models/torch_runtime.h"
 
+#include <dlfcn.h>
 #include <torch/torch.h>
 
 #include <mutex>
 
 namespace moddm {
+namespace {
+
+// Debian's LibTorch calls BLAS through libblas.so.3; when that is OpenBLAS its own thread pool spins next to
+// ATen's OpenMP threads, and the oversubscription makes dilated conv1d 10-20x slower. With ATen threads > 1,
+// OpenBLAS runs single-threaded inside each of them.
+void configure_openblas_threads(int threads) {
+  void* blas = dlopen("libblas.so.3", RTLD_NOW | RTLD_NOLOAD);
+  if (!blas) return;
+  using SetThreads = void (*)(int);
+  if (auto set = reinterpret_cast<SetThreads>(dlsym(blas, "openblas_set_num_threads"))) set(threads);
+  dlclose(blas);
+}
+
+}  // namespace
 
 void configure_torch_threads(int threads) {
   static std::once_flag interop_once;
@@ -15,7 +30,10 @@ void configure_torch_threads(int threads) {
     } catch (const c10::Error&) {
     }
   });
-  if (threads > 0) torch::set_num_threads(threads);
+  if (threads > 0) {
+    torch::set_num_threads(threads);
+    configure_openblas_threads(threads > 1 ? 1 : 2);
+  }
 }
 
 }  // namespace moddm
