@@ -14,6 +14,7 @@ build/native/cli/moddm generate "$prompt" --seconds 6 --seed 1 --out out/walk_wa
 printf 'prompt,seconds,seed,name\n"%s",6,1,walk_wave\n' "$prompt" > out/prompts.csv
 blender -b --factory-startup --python-exit-code 1 -P addon/moddm/batch.py -- \
   --prompts out/prompts.csv --out out --format blend
+mv out/001_walk_wave.blend out/walk_wave.blend
 blender -b --factory-startup --python-exit-code 1 -P addon/moddm/render_preview.py -- \
   --prompt "$prompt" --seconds 6 --seed 1 --frames 5 --out out/walk_wave.png
 echo "wrote out/walk_wave.bvh, out/walk_wave.blend and out/walk_wave.png"
