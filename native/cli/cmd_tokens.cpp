@@ -128,6 +128,28 @@ int export_model(const std::vector<std::string>& argv) {
   return 0;
 }
 
+// Reconstruction figures of a tokenizer on one split of a prepared dataset (the test split by default).
+int evaluate(const std::vector<std::string>& argv) {
+  moddm::cli::Args args(argv);
+  args.allow_only({"model", "data", "split", "threads"});
+  moddm::configure_torch_threads(args.get_int("threads", 2));
+  auto tokenizer = moddm::MotionTokenizer::load(args.require("model"));
+  moddm::MotionDatasetOptions options;
+  options.captions = false;
+  const std::string split = args.get("split", "test");
+  auto data = moddm::MotionDataset::load(args.require("data"), split, options);
+  const auto v = moddm::validate_vq(tokenizer.model(), data);
+  std::printf("%s split: %lld clips, %lld frames\nreconstruction %.4f\nMPJPE %.1f mm (global positions)\n"
+              "MPJPE %.1f mm (root-aligned per frame)\ncodebook usage %.1f %%\nperplexity %.1f\n",
+              split.c_str(), static_cast<long long>(v.clips), static_cast<long long>(v.frames), v.reconstruction,
+              v.mpjpe_mm, v.root_aligned_mpjpe_mm, 100 * v.usage, v.perplexity);
+  return 0;
+}
+
+moddm::cli::RegisterCommand reg_evaluate("tokens evaluate",
+                                         "reconstruction MPJPE and codebook usage on a split: --model M --data D "
+                                         "[--split test]",
+                                         evaluate);
 moddm::cli::RegisterCommand reg_encode("tokens encode", "motion features (.npy) -> tokens (.txt/.json)", encode);
 moddm::cli::RegisterCommand reg_decode("tokens decode", "tokens -> features (.npy) [--joints joints.npy]", decode);
 moddm::cli::RegisterCommand reg_export("tokens export", "copy a tokenizer model, --half for fp16 weights",

@@ -128,6 +128,11 @@ TensorMap module_tensors(const torch::nn::Module& module) {
   return out;
 }
 
+TensorMap half_precision(TensorMap tensors) {
+  for (auto& [name, t] : tensors) t = t.to(torch::kFloat16);
+  return tensors;
+}
+
 void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, const std::string& path) {
   TensorMap target = module_tensors(module);
   check_shapes(tensors, target, path);

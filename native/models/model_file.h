@@ -27,6 +27,8 @@ void check_shapes(const TensorMap& loaded, const TensorMap& expected, const std:
 
 // A module's parameters and buffers by their dotted names.
 TensorMap module_tensors(const torch::nn::Module& module);
+// The same tensors stored as float16 (shipped models; loading converts back to the module's dtype).
+TensorMap half_precision(TensorMap tensors);
 // Copies `tensors` into `module` (converting dtype, e.g. fp16 storage -> fp32) after check_shapes.
 void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, const std::string& path);
 

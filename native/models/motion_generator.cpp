@@ -82,15 +82,18 @@ TextCondition MotionDiffusionImpl::condition(const std::vector<std::vector<int64
 }
 
 void save_diffusion(const std::string& dir, MotionDiffusion& model, const Vocabulary& vocabulary,
-                    const nlohmann::json& summary) {
+                    const nlohmann::json& summary, bool half) {
   nlohmann::json m = {{"format", kDiffusionFormat},
                       {"format_version", kDiffusionFormatVersion},
                       {"weights", kDiffusionWeights},
+                      {"weights_dtype", half ? "float16" : "float32"},
                       {"config", model->config().to_json()},
                       {"vocabulary", vocabulary.to_json()},
                       {"training", summary}};
   fs::create_directories(dir);
-  model_file::save_tensors((fs::path(dir) / kDiffusionWeights).string(), model_file::module_tensors(*model));
+  model_file::TensorMap tensors = model_file::module_tensors(*model);
+  model_file::save_tensors((fs::path(dir) / kDiffusionWeights).string(),
+                           half ? model_file::half_precision(std::move(tensors)) : tensors);
   model_file::write_manifest(dir, kDiffusionManifest, m);
 }
 

@@ -60,9 +60,10 @@ inline constexpr const char* kDiffusionWeights = "diffusion.pt";
 inline constexpr const char* kDiffusionFormat = "moddm-diffusion";
 inline constexpr int kDiffusionFormatVersion = 1;
 
-// Writes diffusion.json (format, version, config, vocabulary, training summary) + diffusion.pt atomically.
+// Writes diffusion.json (format, version, config, vocabulary, training summary) + diffusion.pt atomically;
+// `half` stores the weights as float16.
 void save_diffusion(const std::string& dir, MotionDiffusion& model, const Vocabulary& vocabulary,
-                    const nlohmann::json& summary);
+                    const nlohmann::json& summary, bool half = false);
 // Reads and validates diffusion.json + diffusion.pt of dir; the vocabulary and manifest go to the out params.
 MotionDiffusion load_diffusion(const std::string& dir, Vocabulary& vocabulary, nlohmann::json& manifest);
 

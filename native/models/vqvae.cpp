@@ -160,9 +160,8 @@ void save_vqvae(const std::string& dir, VqVae& model, const torch::Tensor& mean,
                 const nlohmann::json& summary, bool half) {
   fs::create_directories(dir);
   model_file::TensorMap tensors = model_file::module_tensors(*model);
-  if (half)
-    for (auto& [name, t] : tensors) t = t.to(torch::kFloat16);
-  model_file::save_tensors((fs::path(dir) / kVqWeights).string(), tensors);
+  model_file::save_tensors((fs::path(dir) / kVqWeights).string(),
+                           half ? model_file::half_precision(std::move(tensors)) : tensors);
   nlohmann::json manifest = {{"format", kVqFormat},
                              {"format_version", kVqFormatVersion},
                              {"weights", kVqWeights},

@@ -132,7 +132,8 @@ std::string format_double(double v, int precision = 6) {
 }  // namespace
 
 nlohmann::json VqValidation::to_json() const {
-  return {{"reconstruction", reconstruction}, {"mpjpe_mm", mpjpe_mm}, {"codebook_usage", usage},
+  return {{"reconstruction", reconstruction}, {"mpjpe_mm", mpjpe_mm}, {"root_aligned_mpjpe_mm", root_aligned_mpjpe_mm},
+          {"codebook_usage", usage},
           {"perplexity", perplexity}, {"clips", clips}, {"frames", frames}};
 }
 
@@ -143,7 +144,7 @@ VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_cli
   const int64_t f = model->config().frames_per_token();
   const int64_t k = model->config().codebook_size;
   torch::Tensor counts = torch::zeros({k}, torch::kLong);
-  double recon_sum = 0, joint_error_sum = 0;
+  double recon_sum = 0, joint_error_sum = 0, aligned_error_sum = 0;
   int64_t joint_count = 0;
   VqValidation out;
   size_t n = max_clips > 0 ? std::min<size_t>(val.size(), max_clips) : val.size();
@@ -164,7 +165,9 @@ VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_cli
     Joints a = features_to_joints(decoded_features), b = features_to_joints(real_features);
     for (Eigen::Index r = 0; r < a.rows(); ++r)
       for (int j = 0; j < kNumJoints; ++j) {
-        joint_error_sum += (a.row(r).segment<3>(3 * j) - b.row(r).segment<3>(3 * j)).norm();
+        const Eigen::Vector3d error = a.row(r).segment<3>(3 * j) - b.row(r).segment<3>(3 * j);
+        joint_error_sum += error.norm();
+        aligned_error_sum += (error - (a.row(r).segment<3>(0) - b.row(r).segment<3>(0))).norm();
         ++joint_count;
       }
     ++out.clips;
@@ -173,6 +176,7 @@ VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_cli
   if (out.frames == 0) throw std::runtime_error("no validation clip has at least " + std::to_string(f) + " frames");
   out.reconstruction = recon_sum / out.frames;
   out.mpjpe_mm = 1000.0 * joint_error_sum / std::max<int64_t>(joint_count, 1);
+  out.root_aligned_mpjpe_mm = 1000.0 * aligned_error_sum / std::max<int64_t>(joint_count, 1);
   out.usage = (counts > 0).sum().item<double>() / k;
   torch::Tensor p = counts.to(torch::kFloat64) / counts.sum().item<double>();
   out.perplexity = torch::exp(-(p * torch::log(p + 1e-12)).sum()).item<double>();
@@ -254,8 +258,10 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     result.last = v;
     char line[256];
     std::snprintf(line, sizeof line,
-                  "step %lld val: reconstruction %.4f  MPJPE %.1f mm  codebook usage %.1f%%  perplexity %.1f",
-                  static_cast<long long>(step), v.reconstruction, v.mpjpe_mm, 100 * v.usage, v.perplexity);
+                  "step %lld val: reconstruction %.4f  MPJPE %.1f mm (root-aligned %.1f mm)  codebook usage %.1f%%  "
+                  "perplexity %.1f",
+                  static_cast<long long>(step), v.reconstruction, v.mpjpe_mm, v.root_aligned_mpjpe_mm, 100 * v.usage,
+                  v.perplexity);
     std::string message = line;
     if (v.mpjpe_mm < state.best_mpjpe) {
       state.best_mpjpe = v.mpjpe_mm;

@@ -41,6 +41,9 @@ struct TrainVqOptions {
 struct VqValidation {
   double reconstruction = 0;  // SmoothL1 on normalised features
   double mpjpe_mm = 0;        // decoded vs real global joint positions (features_to_joints)
+  // Each frame's joints relative to its own pelvis, as MoMask/T2M-GPT report tokenizer MPJPE: the root
+  // trajectory's drift is left out.
+  double root_aligned_mpjpe_mm = 0;
   double usage = 0;           // fraction of codes used on the validation set
   double perplexity = 0;
   int64_t clips = 0, frames = 0;
