@@ -165,7 +165,7 @@ VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_cli
     Joints a = features_to_joints(decoded_features), b = features_to_joints(real_features);
     for (Eigen::Index r = 0; r < a.rows(); ++r)
       for (int j = 0; j < kNumJoints; ++j) {
-        const Eigen::Vector3d error = a.row(r).segment<3>(3 * j) - b.row(r).segment<3>(3 * j);
+        const Eigen::RowVector3d error = a.row(r).segment<3>(3 * j) - b.row(r).segment<3>(3 * j);
         joint_error_sum += error.norm();
         aligned_error_sum += (error - (a.row(r).segment<3>(0) - b.row(r).segment<3>(0))).norm();
         ++joint_count;
