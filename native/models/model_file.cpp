@@ -128,6 +128,20 @@ TensorMap module_tensors(const torch::nn::Module& module) {
   return out;
 }
 
+TensorMap read_archive_tensors(torch::serialize::InputArchive& archive, const std::string& key) {
+  torch::serialize::InputArchive sub;
+  archive.read(key, sub);
+  TensorMap tensors;
+  for (const std::string& name : sub.keys()) tensors[name] = read_archive_tensor(sub, name);
+  return tensors;
+}
+
+torch::Tensor read_archive_tensor(torch::serialize::InputArchive& archive, const std::string& key) {
+  torch::Tensor t;
+  archive.read(key, t);
+  return t;
+}
+
 TensorMap half_precision(TensorMap tensors) {
   for (auto& [name, t] : tensors) t = t.to(torch::kFloat16);
   return tensors;

@@ -27,6 +27,10 @@ void check_shapes(const TensorMap& loaded, const TensorMap& expected, const std:
 
 // A module's parameters and buffers by their dotted names.
 TensorMap module_tensors(const torch::nn::Module& module);
+// Checkpoint reading: the tensors of the sub-archive `key` by name, and one tensor read into a fresh tensor
+// (InputArchive::read into a tensor it filled before tries to resize it in place, which fails).
+TensorMap read_archive_tensors(torch::serialize::InputArchive& archive, const std::string& key);
+torch::Tensor read_archive_tensor(torch::serialize::InputArchive& archive, const std::string& key);
 // The same tensors stored as float16 (shipped models; loading converts back to the module's dtype).
 TensorMap half_precision(TensorMap tensors);
 // Copies `tensors` into `module` (converting dtype, e.g. fp16 storage -> fp32) after check_shapes.

@@ -89,23 +89,12 @@ Checkpoint load_checkpoint(const std::string& path, MotionDiffusion& model, torc
                            StepSampler& steps, torch::Generator& gen, std::mt19937_64& rng) {
   Checkpoint c;
   try {
-    torch::serialize::InputArchive archive, weights, optim;
+    torch::serialize::InputArchive archive, optim;
     archive.load_from(path);
-    archive.read("model", weights);
-    model_file::TensorMap tensors;
-    for (const std::string& key : weights.keys()) {
-      torch::Tensor t;
-      weights.read(key, t);
-      tensors[key] = t;
-    }
-    model_file::assign_module_tensors(*model, tensors, path);
+    model_file::assign_module_tensors(*model, model_file::read_archive_tensors(archive, "model"), path);
     archive.read("optimizer", optim);
     optimizer.load(optim);
-    auto read = [&](const char* key) {
-      torch::Tensor t;  // a fresh tensor per entry: read() cannot resize one it filled before
-      archive.read(key, t);
-      return t;
-    };
+    const auto read = [&archive](const char* key) { return model_file::read_archive_tensor(archive, key); };
     c.step = read("step").item<int64_t>();
     c.seconds = read("seconds").item<double>();
     c.best_loss = read("best_loss").item<double>();

@@ -77,24 +77,12 @@ Checkpoint load_checkpoint(const std::string& path, VqVae& model, torch::optim::
                            WindowSampler& sampler) {
   Checkpoint c;
   try {
-    torch::serialize::InputArchive archive, weights, optim;
+    torch::serialize::InputArchive archive, optim;
     archive.load_from(path);
-    archive.read("model", weights);
-    model_file::TensorMap tensors;
-    for (const std::string& key : weights.keys()) {
-      torch::Tensor t;
-      weights.read(key, t);
-      tensors[key] = t;
-    }
-    model_file::assign_module_tensors(*model, tensors, path);
+    model_file::assign_module_tensors(*model, model_file::read_archive_tensors(archive, "model"), path);
     archive.read("optimizer", optim);
     optimizer.load(optim);
-    // A fresh tensor per read: InputArchive::read into a defined tensor resizes it in place, which fails.
-    const auto read = [&archive](const char* key) {
-      torch::Tensor t;
-      archive.read(key, t);
-      return t;
-    };
+    const auto read = [&archive](const char* key) { return model_file::read_archive_tensor(archive, key); };
     c.step = read("step").item<int64_t>();
     c.seconds = read("seconds").item<double>();
     c.best_mpjpe = read("best_mpjpe").item<double>();
