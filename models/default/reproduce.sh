@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Rebuilds models/default from the Bandai-Namco data (about 75 minutes on two CPU cores).
+#   models/default/reproduce.sh [ARCHIVE] [WORK_DIR]
+set -euo pipefail
+repo="$(cd "$(dirname "$0")/../.." && pwd)"
+archive="${1:-$repo/../shared/data/bandai-namco-motion.tar.xz}"
+work="${2:-$HOME/.cache/moddm-reproduce}"
+moddm="$repo/build/native/cli/moddm"
+mkdir -p "$work"
+[ -d "$work/bandai-namco-motion" ] || tar xJf "$archive" -C "$work"
+"$moddm" prepare "$work/bandai-namco-motion" "$work/data"
+# OpenBLAS's own threads fight ATen's on two cores; the library also sets this itself.
+export OPENBLAS_NUM_THREADS=1
+"$moddm" train vq --data "$work/data" --model "$work/run" --iterations 4000 --lr 3e-4 --warmup 300 \
+  --val-clips 120 --seed 1 --threads 2
+"$moddm" tokens export --model "$work/run" --out "$work/ship" --half --data "$work/data"
+# The shipped weights are the best validation checkpoint at step 2000 (Ctrl-C after it: it saves and stops).
+"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 3000 --seed 1234 --threads 1
+"$moddm" model export --model "$work/ship" --out "$repo/models/default" --half
