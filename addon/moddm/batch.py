@@ -101,7 +101,7 @@ def main(argv):
         label = f"[{index}/{len(jobs)}] line {line} '{prompt}'"
         try:
             path = run_one(args, model_dir, index, name, prompt, seconds, seed)
-        except ModdmError as error:
+        except (ModdmError, RuntimeError) as error:  # RuntimeError: a Blender operator refused
             failed.append((line, prompt, str(error)))
             print(f"{label}: FAILED: {error}", flush=True)
             continue

@@ -28,7 +28,8 @@ def export(context, armature, path, file_format, fps):
     scene.render.fps, scene.render.fps_base = int(fps), 1.0
     start, end = (int(round(f)) for f in armature.animation_data.action.frame_range)
     scene.frame_start, scene.frame_end = start, end
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    path = os.path.abspath(path)  # save_as_mainfile refuses relative paths
+    os.makedirs(os.path.dirname(path), exist_ok=True)
     _select_only(context, [armature] + [child for child in armature.children if child.type == 'MESH'])
     if file_format == "bvh":
         result = bpy.ops.export_anim.bvh(filepath=path, frame_start=start, frame_end=end, rotate_mode='NATIVE',
