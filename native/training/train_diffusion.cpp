@@ -9,6 +9,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "training/training_log.h"
 #include "models/model_file.h"
 #include "models/torch_runtime.h"
 
@@ -109,19 +110,6 @@ Checkpoint load_checkpoint(const std::string& path, MotionDiffusion& model, torc
                              std::string(e.what_without_backtrace()).substr(0, 160) + "); delete it to start afresh");
   }
   return c;
-}
-
-// Keeps the CSV rows up to `step` so a resumed run continues the log without duplicates.
-void truncate_log(const std::string& path, int64_t step) {
-  std::ifstream in(path);
-  if (!in) return;
-  std::string line, kept;
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    if (line.rfind("step,", 0) == 0 || std::stoll(line.substr(0, line.find(','))) <= step) kept += line + "\n";
-  }
-  in.close();
-  model_file::write_text_atomic(path, kept);
 }
 
 double learning_rate(const TrainDiffusionOptions& o, int64_t step) {
@@ -348,7 +336,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   if (resuming) {
     state = load_checkpoint(checkpoint_path, model, optimizer, step_sampler, gen, rng);
     log("resumed from " + checkpoint_path + " at step " + std::to_string(state.step));
-    truncate_log(log_path, state.step);
+    truncate_training_log(log_path, state.step);
   } else {
     fs::create_directories(o.model_dir);
     std::ofstream(log_path, std::ios::trunc) << "step,lr,loss,vb,aux,val_loss,val_vb,val_aux,iterations_per_second\n";

@@ -11,6 +11,7 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include "training/training_log.h"
 #include "models/model_file.h"
 #include "models/torch_runtime.h"
 #include "motion/feature_codec.h"
@@ -96,19 +97,6 @@ Checkpoint load_checkpoint(const std::string& path, VqVae& model, torch::optim::
                              "); delete it to start afresh");
   }
   return c;
-}
-
-// Keeps the CSV rows up to `step` so a resumed run continues the log without duplicates.
-void truncate_log(const std::string& path, int64_t step) {
-  std::ifstream in(path);
-  if (!in) return;
-  std::string line, kept;
-  while (std::getline(in, line)) {
-    if (line.empty()) continue;
-    if (line.rfind("step,", 0) == 0 || std::stoll(line.substr(0, line.find(','))) <= step) kept += line + "\n";
-  }
-  in.close();
-  model_file::write_text_atomic(path, kept);
 }
 
 std::string format_double(double v, int precision = 6) {
@@ -213,7 +201,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   if (resuming) {
     state = load_checkpoint(checkpoint_path, model, optimizer, sampler);
     log("resumed from " + checkpoint_path + " at step " + std::to_string(state.step));
-    truncate_log(log_path, state.step);
+    truncate_training_log(log_path, state.step);
   } else {
     model_file::write_text_atomic(log_path, std::string(kCsvHeader) + "\n");
   }
