@@ -1,19 +1,11 @@
 // `moddm train diffusion`: trains the text-conditioned discrete diffusion on top of a model directory's VQ-VAE.
 #include <atomic>
-#include <csignal>
 #include <cstdio>
 
 #include "cli/command.h"
 #include "training/train_diffusion.h"
 
 namespace {
-
-std::atomic<bool> g_stop{false};
-
-void on_sigint(int) {
-  g_stop.store(true);
-  std::signal(SIGINT, SIG_DFL);  // a second Ctrl-C kills at once
-}
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
@@ -64,10 +56,9 @@ int run(const std::vector<std::string>& argv) {
     return true;
   };
   o.log = [](const std::string& line) { std::fprintf(stderr, "\n%s\n", line.c_str()); };
-  o.stop = &g_stop;
-  std::signal(SIGINT, on_sigint);
+  const moddm::cli::InterruptFlag interrupt;
+  o.stop = interrupt.flag();
   moddm::TrainDiffusionResult r = moddm::train_diffusion(o);
-  std::signal(SIGINT, SIG_DFL);
   bar.finish(r.interrupted ? "interrupted" : "done");
   std::fprintf(stderr,
                "step %lld, %.0f s of training (%.2f it/s); best validation at step %lld: loss %.5f (vb %.5f, "

@@ -1,6 +1,5 @@
 // `moddm train vq`: trains the motion tokenizer on a prepared dataset directory.
 #include <atomic>
-#include <csignal>
 #include <cstdio>
 #include <optional>
 
@@ -8,13 +7,6 @@
 #include "training/train_vq.h"
 
 namespace {
-
-std::atomic<bool> g_stop{false};
-
-void on_sigint(int) {
-  g_stop.store(true);
-  std::signal(SIGINT, SIG_DFL);  // a second Ctrl-C kills at once
-}
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
@@ -62,10 +54,9 @@ int run(const std::vector<std::string>& argv) {
     return true;
   };
   o.log = [](const std::string& line) { std::fprintf(stderr, "\n%s\n", line.c_str()); };
-  o.stop = &g_stop;
-  std::signal(SIGINT, on_sigint);
+  const moddm::cli::InterruptFlag interrupt;
+  o.stop = interrupt.flag();
   moddm::TrainVqResult r = moddm::train_vq(o);
-  std::signal(SIGINT, SIG_DFL);
   if (bar) bar->finish(r.interrupted ? "interrupted" : "done");
   std::fprintf(stderr, "step %lld, %.0f s of training; best validation at step %lld: MPJPE %.1f mm, "
                "reconstruction %.4f, codebook usage %.1f%%, perplexity %.1f\nmodel: %s/vqvae.json\n",

@@ -1,5 +1,6 @@
 // Sub-commands of the `moddm` tool register themselves here, one file per command.
 #pragma once
+#include <atomic>
 #include <functional>
 #include <map>
 #include <string>
@@ -18,6 +19,17 @@ struct RegisterCommand {
   RegisterCommand(const std::string& name, std::string summary, std::function<int(const std::vector<std::string>&)> run) {
     commands()[name] = Command{std::move(summary), std::move(run)};
   }
+};
+
+// While alive, the first Ctrl-C sets the flag (a trainer then checkpoints and returns) and a second one kills the
+// process at once.
+class InterruptFlag {
+ public:
+  InterruptFlag();
+  ~InterruptFlag();
+  InterruptFlag(const InterruptFlag&) = delete;
+  InterruptFlag& operator=(const InterruptFlag&) = delete;
+  const std::atomic<bool>* flag() const;
 };
 
 // Minimal flag parsing shared by all commands: positional arguments and --flag value / --switch.

@@ -1,5 +1,6 @@
 #include <cstdio>
 #include <algorithm>
+#include <csignal>
 #include <exception>
 #include <stdexcept>
 
@@ -12,6 +13,21 @@ std::map<std::string, Command>& commands() {
   static std::map<std::string, Command> registry;
   return registry;
 }
+
+namespace {
+std::atomic<bool> g_interrupted{false};
+void on_interrupt(int) {
+  g_interrupted.store(true);
+  std::signal(SIGINT, SIG_DFL);
+}
+}  // namespace
+
+InterruptFlag::InterruptFlag() {
+  g_interrupted.store(false);
+  std::signal(SIGINT, on_interrupt);
+}
+InterruptFlag::~InterruptFlag() { std::signal(SIGINT, SIG_DFL); }
+const std::atomic<bool>* InterruptFlag::flag() const { return &g_interrupted; }
 
 Args::Args(const std::vector<std::string>& args, const std::vector<std::string>& switches) {
   for (size_t i = 0; i < args.size(); ++i) {
