@@ -19,6 +19,19 @@ using FloatArray = py::array_t<float, py::array::c_style | py::array::forcecast>
 
 py::object to_python(const nlohmann::json& j) { return py::module_::import("json").attr("loads")(j.dump()); }
 
+// [{'word', 'mapped_to', 'how'}] for Python.
+py::list mapping_list(const std::vector<moddm::WordMapping>& mappings) {
+  py::list out;
+  for (const auto& w : mappings) {
+    py::dict d;
+    d["word"] = w.word;
+    d["mapped_to"] = w.mapped_to;
+    d["how"] = w.how;
+    out.append(d);
+  }
+  return out;
+}
+
 // The generator with the word mappings of its last prompt (read by `last_word_mappings`).
 struct PyGenerator {
   std::shared_ptr<moddm::MotionGenerator> generator;
@@ -116,26 +129,10 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
       .def_property_readonly(
           "last_word_mappings",
           [](const PyGenerator& g) {
-            py::list out;
-            for (const auto& w : g.last_mappings) {
-              py::dict d;
-              d["word"] = w.word;
-              d["mapped_to"] = w.mapped_to;
-              d["how"] = w.how;
-              out.append(d);
-            }
-            return out;
+            return mapping_list(g.last_mappings);
           },
           "words of the last prompt that were not in the vocabulary: [{'word', 'mapped_to', 'how'}]")
       .def("word_mappings", [](const PyGenerator& g, const std::string& prompt) {
-        py::list out;
-        for (const auto& w : g.generator->encode_prompt(prompt).mappings) {
-          py::dict d;
-          d["word"] = w.word;
-          d["mapped_to"] = w.mapped_to;
-          d["how"] = w.how;
-          out.append(d);
-        }
-        return out;
+        return mapping_list(g.generator->encode_prompt(prompt).mappings);
       }, py::arg("prompt"), "how the model would read the words of `prompt` it does not know");
 });
