@@ -66,6 +66,23 @@ def test_same_seed_same_motion_and_unconditional(moddm_native, model_dir):
     assert g.generate("", 2.0, steps=4).shape == (1, 40, 263)
 
 
+def test_tuned_sampling_defaults_travel_with_the_exported_model(moddm_native, model_dir, tmp_path):
+    assert moddm_native.Generator(model_dir).info["sampling"] == {"guidance": 4.0, "truncation": 1.0}
+    tuned = tmp_path / "tuned"
+    subprocess.run([_moddm_binary(), "model", "export", "--model", model_dir, "--out", str(tuned), "--guidance", "2",
+                    "--truncation", "0.9"], check=True, capture_output=True)
+    g = moddm_native.Generator(str(tuned))
+    assert g.info["sampling"] == {"guidance": 2.0, "truncation": 0.9}
+    default = g.generate("a person walks forward", 3.0, steps=5, seed=4)
+    np.testing.assert_array_equal(default, g.generate("a person walks forward", 3.0, steps=5, seed=4, guidance=2,
+                                                      truncation=0.9))
+    assert not np.array_equal(default, g.generate("a person walks forward", 3.0, steps=5, seed=4, guidance=4,
+                                                  truncation=1.0))
+    bad = subprocess.run([_moddm_binary(), "model", "export", "--model", model_dir, "--out", str(tmp_path / "bad"),
+                          "--truncation", "1.5"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "truncation must be in (0, 1]" in bad.stderr
+
+
 def test_progress_cancel_and_word_mappings(moddm_native, model_dir):
     g = moddm_native.Generator(model_dir)
     seen = []

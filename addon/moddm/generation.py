@@ -3,6 +3,7 @@ operators and the batch script call the same functions."""
 import os
 import threading
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -44,15 +45,19 @@ def generator(model_dir):
     return _generators[model_dir]
 
 
+def _float_or_none(value):
+    return None if value is None else float(value)
+
+
 @dataclass
 class Request:
     prompt: str
     seconds: float = 4.0
     variations: int = 1
-    guidance: float = 4.0
+    guidance: Optional[float] = None  # None: the model's tuned default
     steps: int = 100
     seed: int = 0
-    truncation: float = 1.0
+    truncation: Optional[float] = None  # None: the model's tuned default
 
     def validate(self):
         """The request with a stripped prompt, or a ModdmError saying what is wrong."""
@@ -69,10 +74,12 @@ class Request:
             raise ModdmError("ask for at least one variation")
         if self.steps < 1:
             raise ModdmError("use at least one diffusion step")
-        if self.guidance < 0.0:
+        if self.guidance is not None and self.guidance < 0.0:
             raise ModdmError("the guidance scale cannot be negative")
-        return Request(prompt, float(self.seconds), int(self.variations), float(self.guidance), int(self.steps),
-                       int(self.seed), float(self.truncation))
+        if self.truncation is not None and not 0.0 < self.truncation <= 1.0:
+            raise ModdmError(f"the truncation must be in (0, 1] (got {self.truncation})")
+        return Request(prompt, float(self.seconds), int(self.variations), _float_or_none(self.guidance),
+                       int(self.steps), int(self.seed), _float_or_none(self.truncation))
 
 
 def generate(request, model_dir, progress=None):

@@ -18,7 +18,8 @@ def _target(context, settings):
 
 
 def _request(settings):
-    return generation.Request(settings.prompt, settings.seconds, settings.variations, settings.guidance,
+    guidance = None if settings.model_guidance else settings.guidance
+    return generation.Request(settings.prompt, settings.seconds, settings.variations, guidance,
                               settings.steps, settings.seed).validate()
 
 

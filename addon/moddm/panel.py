@@ -16,7 +16,9 @@ class MODDM_PT_generate(bpy.types.Panel):
         column = layout.column(align=True)
         column.prop(settings, "seconds")
         column.prop(settings, "variations")
-        column.prop(settings, "guidance")
+        column.prop(settings, "model_guidance")
+        if not settings.model_guidance:
+            column.prop(settings, "guidance")
         column.prop(settings, "steps")
         column.prop(settings, "seed")
         layout.prop(settings, "target")

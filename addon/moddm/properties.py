@@ -15,7 +15,9 @@ class MODDM_PG_settings(bpy.types.PropertyGroup):
                            soft_min=2.0, soft_max=9.8, unit='TIME_ABSOLUTE')
     variations: IntProperty(name="Variations", description="Motions to generate (one action each)",
                             default=1, min=1, max=16)
-    guidance: FloatProperty(name="Guidance", description="Classifier-free guidance scale", default=4.0,
+    model_guidance: BoolProperty(name="Model's guidance", default=True,
+                                 description="Use the guidance scale the model was tuned with")
+    guidance: FloatProperty(name="Guidance", description="Classifier-free guidance scale (1 = none)", default=4.0,
                             min=0.0, soft_max=10.0)
     steps: IntProperty(name="Steps", description="Diffusion steps", default=100, min=1, soft_max=200)
     seed: IntProperty(name="Seed", description="Random seed", default=0, min=0)

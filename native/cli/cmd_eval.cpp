@@ -22,7 +22,7 @@ std::vector<std::string> split_list(const std::string& s) {
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv);
   args.allow_only({"data", "model", "evaluator", "json", "markdown", "repeats", "rows", "guidance-sweep", "texts",
-                   "guidance", "seed", "threads", "pool", "mm-texts", "mm-generations", "mm-pairs",
+                   "guidance", "truncation", "seed", "threads", "pool", "mm-texts", "mm-generations", "mm-pairs",
                    "diversity-pairs", "model-t200", "model-t50"});
   moddm::EvalOptions o;
   o.data_dir = args.require("data");
@@ -40,7 +40,8 @@ int run(const std::vector<std::string>& argv) {
   }
   o.texts = args.get_int("texts", static_cast<int>(o.texts));
   o.repeats = args.get_int("repeats", o.repeats);
-  o.guidance = args.get_double("guidance", o.guidance);
+  if (args.has("guidance")) o.guidance = args.get_double("guidance", 0);
+  if (args.has("truncation")) o.truncation = args.get_double("truncation", 1);
   o.seed = static_cast<uint64_t>(args.get_int("seed", static_cast<int>(o.seed)));
   o.threads = args.get_int("threads", o.threads);
   o.pool = args.get_int("pool", o.pool);

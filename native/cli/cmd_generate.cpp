@@ -35,18 +35,19 @@ int run(const std::vector<std::string>& argv) {
   const std::string ext = out.extension().string();
   if (ext != ".bvh" && ext != ".npy" && ext != ".json")
     throw std::invalid_argument("--out must end in .bvh (reference skeleton), .npy (features) or .json, got " + out.string());
+  const std::string model_dir = args.get("model", moddm::default_model_dir());
+  moddm::configure_torch_threads(std::max(1, args.get_int("threads", 1)));
+  auto generator = moddm::MotionGenerator::load(model_dir);
+
   moddm::GenerationRequest req;
   req.prompt = args.positional()[0];
   req.seconds = args.get_double("seconds", req.seconds);
   req.count = args.get_int("count", 1);
+  req.sampling = generator->default_sampling();
   req.sampling.steps = args.get_int("steps", 0);
   req.sampling.guidance = args.get_double("guidance", req.sampling.guidance);
   req.sampling.truncation = args.get_double("truncation", req.sampling.truncation);
   req.sampling.seed = uint64_t(args.get_int("seed", 0));
-  const std::string model_dir = args.get("model", moddm::default_model_dir());
-  moddm::configure_torch_threads(std::max(1, args.get_int("threads", 1)));
-
-  auto generator = moddm::MotionGenerator::load(model_dir);
   req.seconds = double(generator->tokens_for_seconds(req.seconds) * generator->config().frames_per_token) /
                 double(generator->config().fps);  // validated and rounded to whole tokens
   for (const auto& m : generator->encode_prompt(req.prompt).mappings)
@@ -98,7 +99,7 @@ int run(const std::vector<std::string>& argv) {
 
 moddm::cli::RegisterCommand reg("generate",
                                 "text to motion: \"PROMPT\" --out FILE.bvh|.npy|.json [--seconds 6] [--seed 0] "
-                                "[--count N] [--steps N] [--guidance 4 (1 = none)] [--truncation r] [--model DIR]",
+                                "[--count N] [--steps N] [--guidance s (1 = none; default: the model's)] [--truncation r] [--model DIR]",
                                 run);
 
 }  // namespace

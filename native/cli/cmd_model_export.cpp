@@ -13,7 +13,7 @@ namespace {
 // with float16 weights: what `models/default` ships.
 int export_model(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"half"});
-  args.allow_only({"model", "out", "half"});
+  args.allow_only({"model", "out", "half", "guidance", "truncation"});
   const std::string src = args.require("model"), dst = args.require("out");
   if (fs::exists(dst) && fs::weakly_canonical(src) == fs::weakly_canonical(dst))
     throw std::invalid_argument("--out must differ from --model");
@@ -24,19 +24,23 @@ int export_model(const std::vector<std::string>& argv) {
   moddm::Vocabulary vocabulary;
   nlohmann::json manifest;
   auto diffusion = moddm::load_diffusion(src, vocabulary, manifest);
+  diffusion->set_sampling_defaults(args.get_double("guidance", diffusion->config().default_guidance),
+                                   args.get_double("truncation", diffusion->config().default_truncation));
   moddm::save_diffusion(dst, diffusion, vocabulary, manifest.value("training", nlohmann::json::object()), half);
   // Loading the copy checks that both stages fit together.
   moddm::MotionGenerator::load(dst);
   uintmax_t bytes = 0;
   for (const auto& entry : fs::directory_iterator(dst))
     if (entry.is_regular_file()) bytes += entry.file_size();
-  std::printf("wrote %s (%s weights, %.1f MB)\n", dst.c_str(), half ? "float16" : "float32", bytes / 1e6);
+  std::printf("wrote %s (%s weights, %.1f MB; default guidance %g, truncation %g)\n", dst.c_str(),
+              half ? "float16" : "float32", bytes / 1e6, diffusion->config().default_guidance,
+              diffusion->config().default_truncation);
   return 0;
 }
 
 const moddm::cli::RegisterCommand reg("model export",
                                       "copy a trained model (both stages) without training files: --model SRC "
-                                      "--out DST [--half]",
+                                      "--out DST [--half] [--guidance s] [--truncation r] (the model's sampling defaults)",
                                       export_model);
 
 }  // namespace

@@ -11,7 +11,8 @@ namespace {
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
   args.allow_only({"data", "model", "iterations", "batch", "window", "width", "code-dim", "codes", "lr", "warmup",
-                   "seed", "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips"});
+                   "trajectory-loss", "seed", "threads", "resume", "val-every", "checkpoint-every", "log-every",
+                   "val-clips"});
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -21,6 +22,7 @@ int run(const std::vector<std::string>& argv) {
   o.config.width = args.get_int("width", static_cast<int>(o.config.width));
   o.config.code_dim = args.get_int("code-dim", static_cast<int>(o.config.code_dim));
   o.config.codebook_size = args.get_int("codes", static_cast<int>(o.config.codebook_size));
+  o.config.trajectory_loss_weight = args.get_double("trajectory-loss", o.config.trajectory_loss_weight);
   o.lr = args.get_double("lr", o.lr);
   o.warmup = args.get_int("warmup", static_cast<int>(o.warmup));
   o.seed = static_cast<uint64_t>(args.get_int("seed", static_cast<int>(o.seed)));

@@ -171,6 +171,7 @@ nlohmann::json MetricRow::to_json() const {
   j["seconds_per_motion"] = seconds_per_motion;
   if (steps > 0 || guidance > 0) {
     j["guidance"] = guidance;
+    j["truncation"] = truncation;
     j["steps"] = steps;
   }
   return j;
@@ -290,6 +291,17 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
   else if (!fs::exists(fs::path(o.model_dir) / kDiffusionManifest))
     generator_problem = "no " + std::string(kDiffusionManifest) + " in " + o.model_dir;
   else if (need_generator) generator = MotionGenerator::load(o.model_dir);
+  SamplingOptions sampling;
+  if (generator) sampling = generator->default_sampling();
+  if (o.guidance) sampling.guidance = *o.guidance;
+  if (o.truncation) sampling.truncation = *o.truncation;
+  report.settings["sampling"] = {{"guidance", sampling.guidance}, {"truncation", sampling.truncation}};
+  // How a row samples, for its name: "s=2" or "s=2, truncation 0.9".
+  auto settings_text = [&](double guidance) {
+    std::string text = "s=" + scale_text(guidance);
+    if (sampling.truncation < 1.0) text += ", truncation " + scale_text(sampling.truncation);
+    return text;
+  };
 
   std::vector<MetricRow> rows;
   std::vector<GeneratedRow> generated;
@@ -323,7 +335,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
     GeneratedRow g;
     g.row = row;
     g.generator = generator;
-    g.sampling.guidance = o.guidance;
+    g.sampling = sampling;
     if (!generator) {
       g.row.name = key;
       g.row.skipped = generator_problem;
@@ -331,9 +343,9 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
       continue;
     }
     const int64_t T = generator->schedule().steps();
-    const std::string s = scale_text(o.guidance);
+    const std::string s = settings_text(sampling.guidance);
     if (key == "moddm") {
-      g.row.name = "MoDDM T=" + std::to_string(T) + ", s=" + s;
+      g.row.name = "MoDDM T=" + std::to_string(T) + ", " + s;
       g.multimodality = o.mm_texts > 0;
     } else if (key == "noguide") {
       g.sampling.guidance = 1.0;
@@ -341,20 +353,20 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
     } else if (key == "fast25") {
       g.sampling.steps = std::min<int64_t>(25, T);
       g.row.name = "MoDDM T=" + std::to_string(T) + ", fast sampling " + std::to_string(g.sampling.steps) +
-                   " steps, s=" + s;
+                   " steps, " + s;
     } else {  // t200 / t50
       const int64_t want = key == "t200" ? 200 : 50;
       const std::string& dir = key == "t200" ? o.model_t200_dir : o.model_t50_dir;
       if (!dir.empty()) {
         g.generator = MotionGenerator::load(dir);
         const int64_t own = g.generator->schedule().steps();
-        g.row.name = "MoDDM T=" + std::to_string(own) + " (own model), s=" + s;
+        g.row.name = "MoDDM T=" + std::to_string(own) + " (own model), " + s;
       } else if (T == want) {
-        g.row.name = "MoDDM T=" + std::to_string(T) + ", s=" + s;
+        g.row.name = "MoDDM T=" + std::to_string(T) + ", " + s;
       } else if (T > want) {
         g.sampling.steps = want;
         g.row.name = "MoDDM T=" + std::to_string(T) + " model, " + std::to_string(want) +
-                     " strided steps (not a T=" + std::to_string(want) + " model), s=" + s;
+                     " strided steps (not a T=" + std::to_string(want) + " model), " + s;
       } else {
         g.row.name = "MoDDM T=" + std::to_string(want);
         g.row.skipped = "needs a model trained with T=" + std::to_string(want) + " (--model-t" +
@@ -364,6 +376,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
       }
     }
     g.row.guidance = g.sampling.guidance;
+    g.row.truncation = g.sampling.truncation;
     g.row.steps = g.sampling.steps > 0 ? g.sampling.steps : g.generator->schedule().steps();
     rows.push_back(g.row);
     generated.push_back(g);
@@ -378,9 +391,11 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
       continue;
     }
     g.generator = generator;
+    g.sampling = sampling;
     g.sampling.guidance = scale;
-    g.row.name = "MoDDM T=" + std::to_string(generator->schedule().steps()) + ", s=" + scale_text(scale);
+    g.row.name = "MoDDM T=" + std::to_string(generator->schedule().steps()) + ", " + settings_text(scale);
     g.row.guidance = scale;
+    g.row.truncation = sampling.truncation;
     g.row.steps = generator->schedule().steps();
     generated.push_back(g);
   }

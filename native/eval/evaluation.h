@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,7 +28,8 @@ struct EvalOptions {
   std::string model_t200_dir, model_t50_dir;  // optional models trained with T = 200 / 50
   std::vector<std::string> rows = {"real", "recon", "moddm", "noguide", "t200", "t50", "fast25"};
   std::vector<double> guidance_sweep;  // empty: no sweep
-  double guidance = 4.0;               // the default guidance scale of the "moddm" row
+  // Sampling of the generated rows; unset: the model's tuned defaults (diffusion.json config.sampling).
+  std::optional<double> guidance, truncation;
   int64_t texts = 64;
   int repeats = 20;
   int pool = 32;
@@ -50,6 +52,7 @@ struct MetricRow {
   int64_t motions = 0;
   double seconds_per_motion = 0;  // generation (or reconstruction) time
   double guidance = 0;
+  double truncation = 1;
   int64_t steps = 0;
   nlohmann::json to_json() const;
 };

@@ -34,12 +34,17 @@ void DiffusionConfig::validate() const {
   if (frames_per_token < 1 || fps < 1) throw std::invalid_argument("diffusion config: frames_per_token and fps must be positive");
   if (!(caption_drop >= 0.0 && caption_drop < 1.0)) throw std::invalid_argument("diffusion config: caption_drop must be in [0, 1)");
   if (!(aux_weight >= 0.0)) throw std::invalid_argument("diffusion config: aux_weight must be >= 0");
+  if (!(default_guidance >= 0.0 && default_guidance <= 100.0))
+    throw std::invalid_argument("diffusion config: the default guidance must be in [0, 100]");
+  if (!(default_truncation > 0.0 && default_truncation <= 1.0))
+    throw std::invalid_argument("diffusion config: the default truncation must be in (0, 1]");
 }
 
 nlohmann::json DiffusionConfig::to_json() const {
   return {{"text_encoder", text.to_json()}, {"denoiser", denoiser.to_json()}, {"min_tokens", min_tokens},
           {"frames_per_token", frames_per_token}, {"fps", fps}, {"caption_drop", caption_drop},
-          {"aux_weight", aux_weight}};
+          {"aux_weight", aux_weight},
+          {"sampling", {{"guidance", default_guidance}, {"truncation", default_truncation}}}};
 }
 
 DiffusionConfig DiffusionConfig::from_json(const nlohmann::json& j) {
@@ -53,6 +58,12 @@ DiffusionConfig DiffusionConfig::from_json(const nlohmann::json& j) {
   c.fps = get_int(j, "fps");
   c.caption_drop = j.value("caption_drop", c.caption_drop);
   c.aux_weight = j.value("aux_weight", c.aux_weight);
+  if (j.contains("sampling")) {
+    const nlohmann::json& sampling = j["sampling"];
+    if (!sampling.is_object()) throw std::runtime_error("diffusion config: \"sampling\" must be an object");
+    c.default_guidance = sampling.value("guidance", c.default_guidance);
+    c.default_truncation = sampling.value("truncation", c.default_truncation);
+  }
   c.validate();
   return c;
 }
@@ -147,6 +158,21 @@ std::shared_ptr<MotionGenerator> MotionGenerator::load(const std::string& model_
     throw std::runtime_error(model_dir + ": diffusion and VQ-VAE disagree on frames per token");
   return std::shared_ptr<MotionGenerator>(
       new MotionGenerator(model_dir, std::move(tokenizer), std::move(model), std::move(vocabulary), std::move(manifest)));
+}
+
+void MotionDiffusionImpl::set_sampling_defaults(double guidance, double truncation) {
+  DiffusionConfig changed = config_;
+  changed.default_guidance = guidance;
+  changed.default_truncation = truncation;
+  changed.validate();
+  config_ = changed;
+}
+
+SamplingOptions MotionGenerator::default_sampling() const {
+  SamplingOptions options;
+  options.guidance = config().default_guidance;
+  options.truncation = config().default_truncation;
+  return options;
 }
 
 Encoded MotionGenerator::encode_prompt(const std::string& prompt) const { return vocabulary_.encode(prompt, lexicon_); }

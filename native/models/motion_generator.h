@@ -28,6 +28,10 @@ struct DiffusionConfig {
   int64_t fps = 20;
   double caption_drop = 0.15;  // fraction of training captions replaced by the null condition
   double aux_weight = 5e-4;    // auxiliary −log p̂(k_0) weight, VQ-Diffusion's default
+  // Sampling defaults tuned for this model against `moddm eval` (set by `model export`); requests that do not
+  // name a guidance scale or truncation get these.
+  double default_guidance = 4.0;
+  double default_truncation = 1.0;
 
   void validate() const;
   nlohmann::json to_json() const;
@@ -49,6 +53,8 @@ class MotionDiffusionImpl : public torch::nn::Module {
   TextEncoder text_encoder{nullptr};
   Denoiser denoiser{nullptr};
   const DiffusionConfig& config() const { return config_; }
+  // What `model export --guidance/--truncation` records after tuning; throws std::invalid_argument when out of range.
+  void set_sampling_defaults(double guidance, double truncation);
 
  private:
   DiffusionConfig config_;
@@ -71,7 +77,7 @@ struct GenerationRequest {
   std::string prompt;  // empty (no words): unconditional generation
   double seconds = 6.0;
   int64_t count = 1;   // variations sampled together
-  SamplingOptions sampling;
+  SamplingOptions sampling;  // start from MotionGenerator::default_sampling()
 };
 
 struct GenerationResult {
@@ -96,6 +102,8 @@ class MotionGenerator {
 
   const Vocabulary& vocabulary() const { return vocabulary_; }
   const DiffusionConfig& config() const { return model_->config(); }
+  // All T steps with the model's tuned guidance and truncation, seed 0.
+  SamplingOptions default_sampling() const;
   const nlohmann::json& manifest() const { return manifest_; }
   const MotionTokenizer& tokenizer() const { return tokenizer_; }
   const MaskAndReplaceSchedule& schedule() const { return schedule_; }

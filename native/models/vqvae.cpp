@@ -39,7 +39,8 @@ void VqConfig::validate() const {
   require(res_depth >= 1 && res_depth <= 8, "res_depth must be in [1, 8]");
   require(dilation_growth >= 1 && dilation_growth <= 9, "dilation_growth must be in [1, 9]");
   require(ema_decay > 0 && ema_decay < 1, "ema_decay must be in (0, 1)");
-  require(commitment_beta >= 0 && joint_loss_weight >= 0, "loss weights must be non-negative");
+  require(commitment_beta >= 0 && joint_loss_weight >= 0 && trajectory_loss_weight >= 0,
+          "loss weights must be non-negative");
 }
 
 nlohmann::json VqConfig::to_json() const {
@@ -47,7 +48,8 @@ nlohmann::json VqConfig::to_json() const {
           {"code_dim", code_dim},           {"codebook_size", codebook_size},
           {"down_sampling", down_sampling}, {"res_depth", res_depth},
           {"dilation_growth", dilation_growth}, {"ema_decay", ema_decay},
-          {"commitment_beta", commitment_beta}, {"joint_loss_weight", joint_loss_weight}};
+          {"commitment_beta", commitment_beta}, {"joint_loss_weight", joint_loss_weight},
+          {"trajectory_loss_weight", trajectory_loss_weight}};
 }
 
 VqConfig VqConfig::from_json(const nlohmann::json& j) {
@@ -65,6 +67,8 @@ VqConfig VqConfig::from_json(const nlohmann::json& j) {
   c.ema_decay = field(j, "ema_decay", c.ema_decay);
   c.commitment_beta = field(j, "commitment_beta", c.commitment_beta);
   c.joint_loss_weight = field(j, "joint_loss_weight", c.joint_loss_weight);
+  // Files written before the trajectory term existed were trained without it.
+  c.trajectory_loss_weight = field(j, "trajectory_loss_weight", 0.0);
   try {
     c.validate();
   } catch (const std::invalid_argument& e) {
@@ -149,10 +153,13 @@ std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x) {
   loss.reconstruction = torch::smooth_l1_loss(recon, x);
   const int64_t ric = FeatureLayout::kRic, ric_len = FeatureLayout::kRot6d - FeatureLayout::kRic;
   loss.joints = torch::smooth_l1_loss(recon.narrow(2, ric, ric_len), x.narrow(2, ric, ric_len));
+  const int64_t root_velocity_dims = FeatureLayout::kRootHeight;  // yaw rate and x/z velocity
+  torch::Tensor drift = torch::cumsum(recon.narrow(2, 0, root_velocity_dims) - x.narrow(2, 0, root_velocity_dims), 1);
+  loss.trajectory = drift.abs().mean() / x.size(1);
   loss.commitment = q.commitment;
   loss.perplexity = q.perplexity;
   loss.total = loss.reconstruction + config_.joint_loss_weight * loss.joints +
-               config_.commitment_beta * loss.commitment;
+               config_.trajectory_loss_weight * loss.trajectory + config_.commitment_beta * loss.commitment;
   return {recon, loss};
 }
 

@@ -24,6 +24,9 @@ struct VqConfig {
   double ema_decay = 0.99;
   double commitment_beta = 0.02;
   double joint_loss_weight = 0.5;  // extra SmoothL1 on the ric dims 4:67
+  // L1 on the running sum of the root-velocity error (dims 0:3), per window frame. Per-frame losses leave a
+  // small steady bias in the decoded root speed, and the integrated root trajectory turns it into metres of drift.
+  double trajectory_loss_weight = 0.3;
 
   int64_t frames_per_token() const { return int64_t{1} << down_sampling; }
   void validate() const;
@@ -32,7 +35,7 @@ struct VqConfig {
 };
 
 struct VqLoss {
-  torch::Tensor total, reconstruction, joints, commitment, perplexity;
+  torch::Tensor total, reconstruction, joints, trajectory, commitment, perplexity;
 };
 
 // Residual stack: blocks x + Conv1x1(ReLU(Conv_k3,dilation(ReLU(x)))), dilations growth^(depth-1) ... 1.

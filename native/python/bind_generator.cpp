@@ -45,6 +45,7 @@ py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double
   req.prompt = prompt;
   req.seconds = seconds;
   req.count = count;
+  req.sampling = self.generator->default_sampling();
   req.sampling.seed = seed;
   if (steps) req.sampling.steps = *steps;
   if (guidance) req.sampling.guidance = *guidance;
@@ -85,8 +86,9 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
            py::arg("truncation") = py::none(), py::arg("progress") = py::none(),
            "Samples `count` motions for `prompt` (\"\" = unconditional): float32 (count, frames, 263) raw features "
            "at 20 fps. steps: sampling steps (default: all of the model's T; fewer jump with a stride); guidance: "
-           "classifier-free guidance scale (default 4; 1 = no guidance); truncation: keep the top codes up to this "
-           "cumulative probability (default 1 = off). progress(done, total) returning False raises "
+           "classifier-free guidance scale (default: the model's default_guidance; 1 = no guidance); truncation: "
+           "keep the top codes up to this cumulative probability (default: the model's default_truncation; 1 = "
+           "off). progress(done, total) returning False raises "
            "moddm.Cancelled. Durations outside info['limits'] raise ValueError.")
       .def(
           "joints",
@@ -124,6 +126,11 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
                                limits["max_tokens"] = c.denoiser.max_tokens;
                                limits["frames_per_token"] = c.frames_per_token;
                                d["limits"] = limits;
+                               const moddm::SamplingOptions defaults = g.generator->default_sampling();
+                               py::dict sampling;
+                               sampling["guidance"] = defaults.guidance;
+                               sampling["truncation"] = defaults.truncation;
+                               d["sampling"] = sampling;  // what generate() uses when not told otherwise
                                return d;
                              })
       .def_property_readonly(

@@ -22,8 +22,8 @@ namespace moddm {
 namespace {
 
 constexpr const char* kCsvHeader =
-    "step,seconds,lr,loss,reconstruction,joints,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
-    "val_usage_pct,val_perplexity";
+    "step,seconds,lr,loss,reconstruction,joints,trajectory,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
+    "val_root_aligned_mpjpe_mm,val_usage_pct,val_perplexity";
 
 torch::Tensor string_tensor(const std::string& s) {
   torch::Tensor t = torch::empty({static_cast<int64_t>(s.size())}, torch::kUInt8);
@@ -225,7 +225,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   const auto elapsed = [&] {
     return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   };
-  double sum_loss = 0, sum_recon = 0, sum_joints = 0, sum_commit = 0, sum_ppl = 0;
+  double sum_loss = 0, sum_recon = 0, sum_joints = 0, sum_trajectory = 0, sum_commit = 0, sum_ppl = 0;
   int64_t sum_n = 0;
   const int64_t first_step = state.step;
 
@@ -279,6 +279,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     sum_loss += l;
     sum_recon += loss.reconstruction.item<double>();
     sum_joints += loss.joints.item<double>();
+    sum_trajectory += loss.trajectory.item<double>();
     sum_commit += loss.commitment.item<double>();
     sum_ppl += loss.perplexity.item<double>();
     ++sum_n;
@@ -289,18 +290,19 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     if (do_log) {
       std::string row = std::to_string(step) + "," + format_double(elapsed(), 8) + "," + format_double(lr) + "," +
                         format_double(sum_loss / sum_n) + "," + format_double(sum_recon / sum_n) + "," +
-                        format_double(sum_joints / sum_n) + "," + format_double(sum_commit / sum_n) + "," +
+                        format_double(sum_joints / sum_n) + "," + format_double(sum_trajectory / sum_n) + "," +
+                        format_double(sum_commit / sum_n) + "," +
                         format_double(sum_ppl / sum_n);
       if (do_val) {
         VqValidation v = run_validation(step);
         row += "," + format_double(v.reconstruction) + "," + format_double(v.mpjpe_mm) + "," +
-               format_double(100 * v.usage) + "," + format_double(v.perplexity);
+               format_double(v.root_aligned_mpjpe_mm) + "," + format_double(100 * v.usage) + "," + format_double(v.perplexity);
       } else {
-        row += ",,,,";
+        row += ",,,,,";
       }
       csv << row << "\n";
       csv.flush();
-      sum_loss = sum_recon = sum_joints = sum_commit = sum_ppl = 0;
+      sum_loss = sum_recon = sum_joints = sum_trajectory = sum_commit = sum_ppl = 0;
       sum_n = 0;
     }
     if ((o.checkpoint_every > 0 && step % o.checkpoint_every == 0) || last) {

@@ -131,11 +131,37 @@ TEST(VqVae, ShapesAndStraightThroughGradientsReachEncoder) {
   EXPECT_THROW(model->decode(torch::full({1, 2}, 16, torch::kLong)), std::invalid_argument);
 }
 
+// The trajectory term sees what per-frame losses cannot: a steady root-speed bias that integrates to drift.
+TEST(VqVae, TrajectoryLossIsMeanRunningRootVelocityError) {
+  VqVae model = initialised_model(tiny_config());
+  model->eval();
+  torch::NoGradGuard no_grad;
+  torch::Tensor x = torch::randn({2, 16, kFeatureDim});
+  auto [recon, loss] = model->forward(x);
+  torch::Tensor error = (recon - x).narrow(2, 0, 3);
+  double expected = 0;
+  for (int64_t b = 0; b < 2; ++b)
+    for (int64_t d = 0; d < 3; ++d) {
+      double running = 0;
+      for (int64_t t = 0; t < 16; ++t) {
+        running += error[b][t][d].item<double>();
+        expected += std::abs(running);
+      }
+    }
+  expected /= 2 * 16 * 3 * 16;
+  EXPECT_NEAR(loss.trajectory.item<double>(), expected, 1e-5 * expected);
+  EXPECT_NEAR(loss.total.item<double>(),
+              (loss.reconstruction + 0.5 * loss.joints + 0.3 * loss.trajectory + 0.02 * loss.commitment).item<double>(),
+              1e-6);
+}
+
 TEST(VqConfig, RoundTripsAndRejectsBadValues) {
   VqConfig c = tiny_config();
   VqConfig back = VqConfig::from_json(c.to_json());
   EXPECT_EQ(back.to_json(), c.to_json());
   nlohmann::json j = c.to_json();
+  j.erase("trajectory_loss_weight");
+  EXPECT_EQ(VqConfig::from_json(j).trajectory_loss_weight, 0.0) << "older files were trained without the term";
   j["codebook_size"] = 1;
   EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("codebook_size"), std::string::npos);
   j.erase("width");
