@@ -4,7 +4,7 @@ turns, travel direction for back/side steps, wrist height and oscillation for ra
 The same tests run on the real test motions give the ceiling each test can reach.
 
   /usr/bin/python3 bench/action_hit_rate.py --data DATASET_DIR [--model models/default] [--captions 3]
-        [--variations 4] [--steps 100] [--guidance 4] [--json out.json]
+        [--variations 4] [--steps 100] [--guidance s (default: the model's)] [--json out.json]
 """
 import argparse
 import collections
