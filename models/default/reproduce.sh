@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Rebuilds models/default from the Bandai-Namco data (about 75 minutes on two CPU cores).
+# Rebuilds models/default from the Bandai-Namco data (about 1 hour 50 minutes on two CPU cores).
 #   models/default/reproduce.sh [ARCHIVE] [WORK_DIR]
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -11,9 +11,10 @@ mkdir -p "$work"
 "$moddm" prepare "$work/bandai-namco-motion" "$work/data"
 # OpenBLAS's own threads fight ATen's on two cores; the library also sets this itself.
 export OPENBLAS_NUM_THREADS=1
-"$moddm" train vq --data "$work/data" --model "$work/run" --iterations 4000 --lr 3e-4 --warmup 300 \
+"$moddm" train vq --data "$work/data" --model "$work/run" --iterations 8000 --lr 3e-4 --warmup 300 \
   --val-clips 120 --seed 1 --threads 2
 "$moddm" tokens export --model "$work/run" --out "$work/ship" --half --data "$work/data"
-# The shipped weights are the best validation checkpoint at step 2000 (Ctrl-C after it: it saves and stops).
+# One thread: on two cores it ran faster (1.0 it/s) than two threads (0.7 it/s).
 "$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 3000 --seed 1234 --threads 1
-"$moddm" model export --model "$work/ship" --out "$repo/models/default" --half
+# Guidance 3 won the `moddm eval` sweep (docs/RESULTS.md).
+"$moddm" model export --model "$work/ship" --out "$repo/models/default" --half --guidance 3
