@@ -19,13 +19,14 @@ int export_model(const std::vector<std::string>& argv) {
     throw std::invalid_argument("--out must differ from --model");
   const bool half = args.has("half");
   auto tokenizer = moddm::MotionTokenizer::load(src);
-  moddm::save_vqvae(dst, tokenizer.model(), tokenizer.mean(), tokenizer.std(),
-                    tokenizer.manifest().value("training", nlohmann::json::object()), half);
   moddm::Vocabulary vocabulary;
   nlohmann::json manifest;
   auto diffusion = moddm::load_diffusion(src, vocabulary, manifest);
+  // Validated before anything is written, so that a bad value leaves no half-exported directory.
   diffusion->set_sampling_defaults(args.get_double("guidance", diffusion->config().default_guidance),
                                    args.get_double("truncation", diffusion->config().default_truncation));
+  moddm::save_vqvae(dst, tokenizer.model(), tokenizer.mean(), tokenizer.std(),
+                    tokenizer.manifest().value("training", nlohmann::json::object()), half);
   moddm::save_diffusion(dst, diffusion, vocabulary, manifest.value("training", nlohmann::json::object()), half);
   // Loading the copy checks that both stages fit together.
   moddm::MotionGenerator::load(dst);

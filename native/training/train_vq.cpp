@@ -139,13 +139,15 @@ VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_cli
     torch::Tensor real = raw.to(torch::kFloat64).contiguous();
     Features real_features = Eigen::Map<const Features>(real.data_ptr<double>(), rows, kFeatureDim);
     Joints a = features_to_joints(decoded_features), b = features_to_joints(real_features);
-    for (Eigen::Index r = 0; r < a.rows(); ++r)
+    for (Eigen::Index r = 0; r < a.rows(); ++r) {
+      const Eigen::RowVector3d root_error = a.row(r).segment<3>(0) - b.row(r).segment<3>(0);
       for (int j = 0; j < kNumJoints; ++j) {
         const Eigen::RowVector3d error = a.row(r).segment<3>(3 * j) - b.row(r).segment<3>(3 * j);
         joint_error_sum += error.norm();
-        aligned_error_sum += (error - (a.row(r).segment<3>(0) - b.row(r).segment<3>(0))).norm();
+        aligned_error_sum += (error - root_error).norm();
         ++joint_count;
       }
+    }
     ++out.clips;
     out.frames += rows;
   }
