@@ -10,7 +10,7 @@ namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
-  args.allow_only({"data", "model", "iterations", "batch", "window", "width", "code-dim", "codes", "lr", "warmup",
+  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "width", "code-dim", "codes", "lr", "warmup",
                    "trajectory-loss", "seed", "threads", "resume", "val-every", "checkpoint-every", "log-every",
                    "val-clips"});
   moddm::TrainVqOptions o;
@@ -19,6 +19,7 @@ int run(const std::vector<std::string>& argv) {
   o.iterations = args.get_int("iterations", static_cast<int>(o.iterations));
   o.batch = args.get_int("batch", static_cast<int>(o.batch));
   o.window = args.get_int("window", static_cast<int>(o.window));
+  o.short_window = args.get_int("short-window", static_cast<int>(o.short_window));
   o.config.width = args.get_int("width", static_cast<int>(o.config.width));
   o.config.code_dim = args.get_int("code-dim", static_cast<int>(o.config.code_dim));
   o.config.codebook_size = args.get_int("codes", static_cast<int>(o.config.codebook_size));
@@ -35,6 +36,7 @@ int run(const std::vector<std::string>& argv) {
   o.config.validate();
   if (o.batch <= 0 || o.window <= 0 || o.iterations <= 0 || o.lr <= 0)
     throw std::invalid_argument("--iterations, --batch, --window and --lr must be positive");
+  if (o.short_window < 0) throw std::invalid_argument("--short-window must be 0 (skip shorter clips) or positive");
   o.command_line = "moddm train vq";
   for (const auto& a : argv) o.command_line += " " + a;
 

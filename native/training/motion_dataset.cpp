@@ -162,33 +162,52 @@ Features MotionDataset::clip_features(size_t i) const {
   return Eigen::Map<const Features>(t.data_ptr<double>(), t.size(0), kFeatureDim);
 }
 
-WindowSampler::WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed)
-    : dataset_(dataset), window_(window), rng_(seed) {
+WindowSampler::WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed, int64_t short_window)
+    : dataset_(dataset), rng_(seed) {
   if (window <= 0) throw std::invalid_argument("window length must be positive");
-  int64_t count = 0;
+  if (short_window < 0 || short_window > window)
+    throw std::invalid_argument("the short window must lie between 0 and the window (" + std::to_string(window) +
+                                ")");
+  long_.window = window;
+  short_.window = short_window;
+  int64_t long_frames = 0, short_frames = 0, skipped_frames = 0;
   for (size_t i = 0; i < dataset.size(); ++i) {
-    int64_t starts = dataset.clip(i).length - window + 1;
-    if (starts <= 0) continue;
-    count += starts;
-    clip_index_.push_back(i);
-    cumulative_.push_back(count);
+    const int64_t length = dataset.clip(i).length;
+    Pool& pool = length >= window ? long_ : short_;
+    if (length < window && (short_window == 0 || length < short_window)) {
+      skipped_frames += length;
+      continue;
+    }
+    (length >= window ? long_frames : short_frames) += length;
+    const int64_t before = pool.cumulative.empty() ? 0 : pool.cumulative.back();
+    pool.clips.push_back(i);
+    pool.cumulative.push_back(before + length - pool.window + 1);
   }
-  if (clip_index_.empty())
+  if (long_.clips.empty())
     throw std::runtime_error("no clip in split '" + dataset.split() + "' is at least " + std::to_string(window) +
                              " frames long; use a shorter --window");
+  const double total = static_cast<double>(long_frames + short_frames + skipped_frames);
+  skipped_frame_fraction_ = static_cast<double>(skipped_frames) / total;
+  short_batch_fraction_ = static_cast<double>(short_frames) / static_cast<double>(long_frames + short_frames);
 }
 
-torch::Tensor WindowSampler::sample(int64_t batch) {
-  std::uniform_int_distribution<int64_t> pick(0, cumulative_.back() - 1);
+torch::Tensor WindowSampler::draw(const Pool& pool, int64_t batch) {
+  std::uniform_int_distribution<int64_t> pick(0, pool.cumulative.back() - 1);
   std::vector<torch::Tensor> windows;
   windows.reserve(batch);
   for (int64_t b = 0; b < batch; ++b) {
     int64_t r = pick(rng_);
-    size_t k = std::upper_bound(cumulative_.begin(), cumulative_.end(), r) - cumulative_.begin();
-    int64_t start = r - (k == 0 ? 0 : cumulative_[k - 1]);
-    windows.push_back(dataset_.clip_tensor(clip_index_[k]).narrow(0, start, window_));
+    size_t k = std::upper_bound(pool.cumulative.begin(), pool.cumulative.end(), r) - pool.cumulative.begin();
+    int64_t start = r - (k == 0 ? 0 : pool.cumulative[k - 1]);
+    windows.push_back(dataset_.clip_tensor(pool.clips[k]).narrow(0, start, pool.window));
   }
   return dataset_.normalise(torch::stack(windows));
+}
+
+torch::Tensor WindowSampler::sample(int64_t batch) {
+  if (short_.clips.empty()) return draw(long_, batch);
+  const bool from_short = std::uniform_real_distribution<double>(0.0, 1.0)(rng_) < short_batch_fraction_;
+  return draw(from_short ? short_ : long_, batch);
 }
 
 std::string WindowSampler::state() const {

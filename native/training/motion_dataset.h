@@ -75,21 +75,38 @@ std::vector<Caption> read_captions(const std::string& path);
 
 // Random fixed-length windows over a dataset: a window start is drawn uniformly over every valid start of
 // every clip at least `window` rows long, so long clips are sampled in proportion to their length.
+// Clips shorter than the window but at least `short_window` rows long are not lost: a share of the batches
+// equal to their share of the frames is drawn from them alone, as `short_window`-row windows (one length per
+// batch). Training only on short windows does not do instead: a convolutional tokenizer trained on 40-row
+// windows reconstructs whole clips three times worse.
 class WindowSampler {
  public:
-  WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed);
-  // (batch, window, 263) normalised float32.
+  // short_window 0: clips shorter than the window are skipped.
+  WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed, int64_t short_window = 0);
+  // (batch, window or short_window, 263) normalised float32.
   torch::Tensor sample(int64_t batch);
-  int64_t eligible_clips() const { return static_cast<int64_t>(clip_index_.size()); }
+  int64_t eligible_clips() const { return static_cast<int64_t>(long_.clips.size()); }
+  int64_t short_clips() const { return static_cast<int64_t>(short_.clips.size()); }
+  // Clips too short for either window, never sampled, and their share of the dataset's frames.
+  int64_t skipped_clips() const { return static_cast<int64_t>(dataset_.size()) - eligible_clips() - short_clips(); }
+  double skipped_frame_fraction() const { return skipped_frame_fraction_; }
+  // The share of batches drawn from the short clips.
+  double short_batch_fraction() const { return short_batch_fraction_; }
   // The generator state, for checkpoints that resume exactly.
   std::string state() const;
   void set_state(const std::string& state);
 
  private:
+  struct Pool {
+    int64_t window = 0;
+    std::vector<size_t> clips;
+    std::vector<int64_t> cumulative;  // cumulative count of valid starts
+  };
+  torch::Tensor draw(const Pool& pool, int64_t batch);
+
   const MotionDataset& dataset_;
-  int64_t window_;
-  std::vector<size_t> clip_index_;     // eligible clips
-  std::vector<int64_t> cumulative_;    // cumulative count of valid starts
+  Pool long_, short_;
+  double skipped_frame_fraction_ = 0, short_batch_fraction_ = 0;
   std::mt19937_64 rng_;
 };
 

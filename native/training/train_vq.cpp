@@ -1,10 +1,12 @@
 #include "training/train_vq.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <set>
 #include <sstream>
 #include <cstring>
@@ -184,8 +186,9 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   const bool resuming = o.resume && fs::exists(checkpoint_path);
   if (o.resume && !resuming) log("no checkpoint at " + checkpoint_path + "; starting afresh");
   if (resuming) config = checkpoint_config(checkpoint_path);
-  if (o.window % config.frames_per_token() != 0)
-    throw std::invalid_argument("--window must be a multiple of " + std::to_string(config.frames_per_token()));
+  if (o.window % config.frames_per_token() != 0 || o.short_window % config.frames_per_token() != 0)
+    throw std::invalid_argument("--window and --short-window must be multiples of " +
+                                std::to_string(config.frames_per_token()));
 
   MotionDatasetOptions train_options;
   train_options.captions = false;
@@ -198,7 +201,19 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   model->train();
   torch::optim::AdamW optimizer(model->parameters(),
                                 torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
-  WindowSampler sampler(train, o.window, o.seed);
+  // A short window as long as the window leaves no clip for short batches.
+  const int64_t short_window = std::min(o.short_window, o.window);
+  WindowSampler sampler(train, o.window, o.seed, short_window);
+  {
+    std::ostringstream line;
+    line << std::fixed << std::setprecision(1) << "  windows: " << sampler.eligible_clips() << " clips of >= "
+         << o.window << " rows; " << sampler.short_clips() << " shorter clips in " << 100.0 * sampler.short_batch_fraction()
+         << "% of the batches (" << short_window << " rows)";
+    if (sampler.skipped_clips() > 0)
+      line << "; " << sampler.skipped_clips() << " clips (" << 100.0 * sampler.skipped_frame_fraction()
+           << "% of the frames) too short for either and never sampled";
+    log(line.str());
+  }
   Checkpoint state;
   if (resuming) {
     state = load_checkpoint(checkpoint_path, model, optimizer, sampler);
@@ -217,6 +232,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
                             {"command_line", o.command_line},
                             {"batch", o.batch},
                             {"window", o.window},
+                            {"short_window", short_window},
                             {"lr", o.lr},
                             {"seed", o.seed}};
   TrainVqResult result;

@@ -10,6 +10,7 @@
 
 #include "models/vqvae.h"
 #include "motion/progress.h"
+#include "motion/skeleton.h"
 #include "training/motion_dataset.h"
 
 namespace moddm {
@@ -20,6 +21,9 @@ struct TrainVqOptions {
   int64_t iterations = 8000;
   int64_t batch = 64;
   int64_t window = 64;
+  // Clips shorter than the window (in Bandai-Namco most fast runs and dashes) train in their own batches of
+  // this many rows (at most the window); 0 skips them. The default is the shortest clip `moddm prepare` keeps.
+  int64_t short_window = kMinFrames;
   double lr = 2e-4;
   int64_t warmup = 500;         // linear warm-up steps, then cosine decay to lr * final_lr_fraction
   double final_lr_fraction = 0.05;

@@ -133,6 +133,37 @@ TEST(WindowSampler, DrawsNormalisedWindowsRepeatably) {
   b.set_state(state);
   EXPECT_TRUE(torch::equal(next, b.sample(4)));
   EXPECT_THROW(WindowSampler(ds, 500, 1), std::runtime_error);
+  EXPECT_EQ(a.skipped_clips(), 1);
+  EXPECT_DOUBLE_EQ(a.skipped_frame_fraction(), 90.0 / static_cast<double>(ds.total_frames()));
+  fs::remove_all(dir);
+}
+
+TEST(WindowSampler, ClipsShorterThanTheWindowTrainInTheirOwnShortBatches) {
+  fs::path dir = make_tiny_dataset("short_sampler");
+  MotionDataset ds = MotionDataset::load(dir.string(), "train");
+  WindowSampler sampler(ds, 100, 5, 80);
+  EXPECT_EQ(sampler.eligible_clips(), 3);
+  EXPECT_EQ(sampler.short_clips(), 1);  // the 90-frame clip
+  EXPECT_EQ(sampler.skipped_clips(), 0);
+  const double expected = 90.0 / static_cast<double>(ds.total_frames());
+  EXPECT_DOUBLE_EQ(sampler.short_batch_fraction(), expected);
+
+  const torch::Tensor short_clip = ds.normalise(ds.clip_tensor(3));  // clip3, 90 frames
+  int draws = 2000, short_batches = 0;
+  for (int i = 0; i < draws; ++i) {
+    torch::Tensor x = sampler.sample(2);
+    ASSERT_TRUE(x.size(1) == 100 || x.size(1) == 80);
+    if (x.size(1) == 80) {
+      ++short_batches;
+      // Every short window is a slice of the short clip.
+      bool found = false;
+      for (int64_t start = 0; start + 80 <= short_clip.size(0) && !found; ++start)
+        found = torch::allclose(x[0], short_clip.narrow(0, start, 80));
+      ASSERT_TRUE(found);
+    }
+  }
+  EXPECT_NEAR(static_cast<double>(short_batches) / draws, expected, 0.03);
+  EXPECT_THROW(WindowSampler(ds, 100, 5, 120), std::invalid_argument);
   fs::remove_all(dir);
 }
 
