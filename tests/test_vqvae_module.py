@@ -77,3 +77,15 @@ def test_encode_releases_the_gil(moddm_native, model_dir, fixture_path):
     for t in threads:
         t.join()
     assert len(results) == 3 and all(np.array_equal(r, expected) for r in results)
+
+
+def test_command_help_lists_every_flag_and_bad_short_window_is_refused(tmp_path):
+    tool = _moddm_tool()
+    for command, flag in ((["train", "vq"], "--short-window"), (["generate"], "--guidance"),
+                          (["tokens", "evaluate"], "--split")):
+        done = subprocess.run([tool, *command, "--help"], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        assert done.stderr.startswith("usage: moddm " + " ".join(command)) and flag in done.stderr
+    done = subprocess.run([tool, "train", "vq", "--data", str(tmp_path), "--model", str(tmp_path / "m"),
+                           "--short-window", "-4"], capture_output=True, text=True)
+    assert done.returncode == 1 and "--short-window must be 0" in done.stderr

@@ -10,9 +10,9 @@ namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
-  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "width", "code-dim", "codes", "lr", "warmup",
-                   "trajectory-loss", "seed", "threads", "resume", "val-every", "checkpoint-every", "log-every",
-                   "val-clips"});
+  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "width", "code-dim", "codes",
+                   "lr", "warmup", "trajectory-loss", "seed", "threads", "resume", "val-every", "checkpoint-every",
+                   "log-every", "val-clips"});
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");

@@ -32,6 +32,11 @@ class InterruptFlag {
   const std::atomic<bool>* flag() const;
 };
 
+// Thrown by Args::allow_only when --help or -h was given: main prints the command's summary and these flags.
+struct HelpRequested {
+  std::vector<std::string> flags;
+};
+
 // Minimal flag parsing shared by all commands: positional arguments and --flag value / --switch.
 class Args {
  public:
@@ -42,7 +47,7 @@ class Args {
   std::string require(const std::string& flag) const;
   int get_int(const std::string& flag, int fallback) const;
   double get_double(const std::string& flag, double fallback) const;
-  // Throws if any flag other than `known` was given, naming it.
+  // Throws if any flag other than `known` was given, naming it; throws HelpRequested on --help / -h.
   void allow_only(const std::vector<std::string>& known) const;
 
  private:

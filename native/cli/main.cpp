@@ -32,7 +32,9 @@ const std::atomic<bool>* InterruptFlag::flag() const { return &g_interrupted; }
 Args::Args(const std::vector<std::string>& args, const std::vector<std::string>& switches) {
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& a = args[i];
-    if (a.rfind("--", 0) == 0 && a.size() > 2) {
+    if (a == "--help" || a == "-h") {
+      flags_["help"] = "1";
+    } else if (a.rfind("--", 0) == 0 && a.size() > 2) {
       std::string name = a.substr(2);
       size_t eq = name.find('=');
       if (eq != std::string::npos) {
@@ -87,6 +89,7 @@ double Args::get_double(const std::string& flag, double fallback) const {
 }
 
 void Args::allow_only(const std::vector<std::string>& known) const {
+  if (has("help")) throw HelpRequested{known};
   for (const auto& [name, value] : flags_)
     if (std::find(known.begin(), known.end(), name) == known.end())
       throw std::invalid_argument("unknown flag --" + name);
@@ -123,6 +126,12 @@ int main(int argc, char** argv) {
   }
   try {
     return it->second.run(std::vector<std::string>(args.begin() + consumed, args.end()));
+  } catch (const moddm::cli::HelpRequested& help) {
+    std::string flags;
+    for (const auto& flag : help.flags) flags += " --" + flag;
+    std::fprintf(stderr, "usage: moddm %s\n  %s\n\nflags:%s\n", name.c_str(), it->second.summary.c_str(),
+                 flags.c_str());
+    return 0;
   } catch (const moddm::Cancelled& e) {
     std::fprintf(stderr, "moddm %s: %s\n", name.c_str(), e.what());
     return 130;
