@@ -11,6 +11,7 @@ mkdir -p "$work"
 "$moddm" prepare "$work/bandai-namco-motion" "$work/data"
 # OpenBLAS's own threads fight ATen's on two cores; the library also sets this itself.
 export OPENBLAS_NUM_THREADS=1
+# The short-window default (clips under 64 frames in their own 40-frame batches) came after these weights.
 "$moddm" train vq --data "$work/data" --model "$work/run" --iterations 8000 --lr 3e-4 --warmup 300 \
   --val-clips 120 --seed 1 --threads 2
 "$moddm" tokens export --model "$work/run" --out "$work/ship" --half --data "$work/data"
