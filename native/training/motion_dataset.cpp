@@ -170,25 +170,25 @@ WindowSampler::WindowSampler(const MotionDataset& dataset, int64_t window, uint6
                                 ")");
   long_.window = window;
   short_.window = short_window;
-  int64_t long_frames = 0, short_frames = 0, skipped_frames = 0;
+  int64_t skipped_frames = 0;
   for (size_t i = 0; i < dataset.size(); ++i) {
     const int64_t length = dataset.clip(i).length;
-    Pool& pool = length >= window ? long_ : short_;
-    if (length < window && (short_window == 0 || length < short_window)) {
+    const bool fits = length >= window;
+    if (!fits && (short_window == 0 || length < short_window)) {
       skipped_frames += length;
       continue;
     }
-    (length >= window ? long_frames : short_frames) += length;
-    const int64_t before = pool.cumulative.empty() ? 0 : pool.cumulative.back();
+    Pool& pool = fits ? long_ : short_;
+    pool.frames += length;
     pool.clips.push_back(i);
-    pool.cumulative.push_back(before + length - pool.window + 1);
+    pool.cumulative.push_back((pool.cumulative.empty() ? 0 : pool.cumulative.back()) + length - pool.window + 1);
   }
   if (long_.clips.empty())
     throw std::runtime_error("no clip in split '" + dataset.split() + "' is at least " + std::to_string(window) +
                              " frames long; use a shorter --window");
-  const double total = static_cast<double>(long_frames + short_frames + skipped_frames);
-  skipped_frame_fraction_ = static_cast<double>(skipped_frames) / total;
-  short_batch_fraction_ = static_cast<double>(short_frames) / static_cast<double>(long_frames + short_frames);
+  const double sampled = static_cast<double>(long_.frames + short_.frames);
+  skipped_frame_fraction_ = static_cast<double>(skipped_frames) / (sampled + static_cast<double>(skipped_frames));
+  short_batch_fraction_ = static_cast<double>(short_.frames) / sampled;
 }
 
 torch::Tensor WindowSampler::draw(const Pool& pool, int64_t batch) {

@@ -99,6 +99,7 @@ class WindowSampler {
  private:
   struct Pool {
     int64_t window = 0;
+    int64_t frames = 0;  // of its clips, whole
     std::vector<size_t> clips;
     std::vector<int64_t> cumulative;  // cumulative count of valid starts
   };

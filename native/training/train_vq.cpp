@@ -207,8 +207,8 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   {
     std::ostringstream line;
     line << std::fixed << std::setprecision(1) << "  windows: " << sampler.eligible_clips() << " clips of >= "
-         << o.window << " rows; " << sampler.short_clips() << " shorter clips in " << 100.0 * sampler.short_batch_fraction()
-         << "% of the batches (" << short_window << " rows)";
+         << o.window << " rows; " << sampler.short_clips() << " shorter clips in "
+         << 100.0 * sampler.short_batch_fraction() << "% of the batches (" << short_window << " rows)";
     if (sampler.skipped_clips() > 0)
       line << "; " << sampler.skipped_clips() << " clips (" << 100.0 * sampler.skipped_frame_fraction()
            << "% of the frames) too short for either and never sampled";
