@@ -1,7 +1,6 @@
 // `moddm train vq`: trains the motion tokenizer on a prepared dataset directory.
 #include <atomic>
 #include <cstdio>
-#include <optional>
 
 #include "cli/command.h"
 #include "training/train_vq.h"
@@ -50,18 +49,16 @@ int run(const std::vector<std::string>& argv) {
                static_cast<unsigned long long>(o.seed), o.threads, static_cast<long long>(o.val_every),
                static_cast<long long>(o.checkpoint_every), o.resume ? "  (resume)" : "");
 
-  // Created on the first step: a resumed run's bar counts only the steps still to do, so it/s and ETA are right.
-  std::optional<moddm::ProgressBar> bar;
-  o.progress = [&bar](int64_t done, int64_t total, const std::string& status) {
-    if (!bar) bar.emplace("train vq", total);
-    bar->update(done, status);
+  moddm::ProgressBar bar("train vq", o.iterations);
+  o.progress = [&bar](int64_t done, int64_t, const std::string& status) {
+    bar.update(done, status);
     return true;
   };
   o.log = [](const std::string& line) { std::fprintf(stderr, "\n%s\n", line.c_str()); };
   const moddm::cli::InterruptFlag interrupt;
   o.stop = interrupt.flag();
   moddm::TrainVqResult r = moddm::train_vq(o);
-  if (bar) bar->finish(r.interrupted ? "interrupted" : "done");
+  bar.finish(r.interrupted ? "interrupted" : "done");
   std::fprintf(stderr, "step %lld, %.0f s of training; best validation at step %lld: MPJPE %.1f mm, "
                "reconstruction %.4f, codebook usage %.1f%%, perplexity %.1f\nmodel: %s/vqvae.json\n",
                static_cast<long long>(r.step), r.seconds, static_cast<long long>(r.best_step), r.best.mpjpe_mm,

@@ -114,6 +114,12 @@ class RowScorer {
     row.mm_dist = {metrics::matching_distance(text_, analysis.embeddings), 0.0};
     row.action_accuracy = labelled_accuracy(analysis.action, items_, true);
     row.style_accuracy = labelled_accuracy(analysis.style, items_, false);
+    for (size_t i = 0; i < items_.size(); ++i) {
+      if (items_[i].action < 0) continue;
+      auto& [hits, count] = row.action_hits[evaluator_.config().actions[items_[i].action]];
+      hits += analysis.action[i] == items_[i].action;
+      ++count;
+    }
     std::vector<Joints> joints;
     for (const Features& f : motions) joints.push_back(features_to_joints(f));
     row.physics = physics::measure_physics(joints);
@@ -164,6 +170,8 @@ nlohmann::json MetricRow::to_json() const {
   j["multimodality"] = has_multimodality ? iv(multimodality) : nlohmann::json(nullptr);
   j["action_accuracy"] = number(action_accuracy);
   j["style_accuracy"] = number(style_accuracy);
+  j["action_hits"] = nlohmann::json::object();
+  for (const auto& [action, hc] : action_hits) j["action_hits"][action] = {{"hits", hc.first}, {"count", hc.second}};
   j["foot_skating_ratio"] = physics.foot_skating_ratio;
   j["floor_penetration_m"] = physics.floor_penetration_m;
   j["jerk_m_per_s3"] = physics.jerk;
@@ -222,9 +230,33 @@ std::string EvalReport::to_markdown() const {
     }
     return o.str();
   };
+  // Which actions a row gets wrong: the classifier's hits per action label of the texts.
+  auto action_table = [](const std::vector<MetricRow>& rs) {
+    std::vector<const MetricRow*> scored;
+    for (const auto& r : rs)
+      if (r.skipped.empty() && !r.action_hits.empty()) scored.push_back(&r);
+    if (scored.empty()) return std::string();
+    std::ostringstream o;
+    o << "| Action |";
+    for (const MetricRow* r : scored) o << " " << r->key << " |";
+    o << "\n|---|";
+    for (size_t i = 0; i < scored.size(); ++i) o << "---|";
+    o << "\n";
+    for (const auto& [action, first] : scored.front()->action_hits) {
+      o << "| " << action << " (" << first.second << ") |";
+      for (const MetricRow* r : scored) {
+        auto it = r->action_hits.find(action);
+        o << " " << (it == r->action_hits.end() ? 0 : it->second.first) << " |";
+      }
+      o << "\n";
+    }
+    return o.str();
+  };
   std::ostringstream o;
   o << table(rows);
   if (!sweep.empty()) o << "\nGuidance sweep\n\n" << table(sweep);
+  if (std::string by_action = action_table(rows); !by_action.empty())
+    o << "\nMotions recognised as their text's action, of (texts with that action)\n\n" << by_action;
   return o.str();
 }
 

@@ -12,6 +12,7 @@
 #pragma once
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -48,6 +49,8 @@ struct MetricRow {
   metrics::Interval top1, top2, top3, fid, mm_dist, diversity, multimodality;
   bool has_multimodality = false;
   double action_accuracy = 0, style_accuracy = 0;
+  // Per action label of the texts: how many of its motions the classifier recognised, out of how many.
+  std::map<std::string, std::pair<int64_t, int64_t>> action_hits;
   physics::MotionPhysics physics;
   int64_t motions = 0;
   double seconds_per_motion = 0;  // generation (or reconstruction) time

@@ -18,6 +18,17 @@ std::string format_duration(double seconds) {
   return buf;
 }
 
+ProgressEstimate estimate_progress(int64_t first_done, double first_seconds, int64_t done, double seconds,
+                                   int64_t total) {
+  ProgressEstimate e;
+  const double span = seconds - first_seconds;
+  if (span > 0 && done > first_done) {
+    e.rate = static_cast<double>(done - first_done) / span;
+    e.eta_seconds = static_cast<double>(total - done) / e.rate;
+  }
+  return e;
+}
+
 ProgressBar::ProgressBar(std::string label, int64_t total)
     : label_(std::move(label)), total_(total), tty_(isatty(fileno(stderr))),
       start_(std::chrono::steady_clock::now()), last_draw_(start_ - std::chrono::seconds(1)) {}
@@ -42,16 +53,19 @@ ProgressFn ProgressBar::callback() {
 void ProgressBar::draw(int64_t done, const std::string& status, bool final) {
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   const double fraction = total_ > 0 ? static_cast<double>(done) / static_cast<double>(total_) : 0.0;
-  const double rate = elapsed > 0 ? done / elapsed : 0.0;
-  const double eta = rate > 0 ? (total_ - done) / rate : -1.0;
+  if (first_done_ < 0) {
+    first_done_ = done;
+    first_seconds_ = elapsed;
+  }
+  const ProgressEstimate estimate = estimate_progress(first_done_, first_seconds_, done, elapsed, total_);
   const int width = 30;
   const int filled = static_cast<int>(fraction * width + 0.5);
   std::string bar(filled, '#');
   bar.append(width - filled, '.');
   char line[512];
   std::snprintf(line, sizeof line, "%s [%s] %lld/%lld %.1f it/s %s %s %s", label_.c_str(), bar.c_str(),
-                static_cast<long long>(done), static_cast<long long>(total_), rate,
-                final ? "took" : "ETA", format_duration(final ? elapsed : eta).c_str(), status.c_str());
+                static_cast<long long>(done), static_cast<long long>(total_), estimate.rate,
+                final ? "took" : "ETA", format_duration(final ? elapsed : estimate.eta_seconds).c_str(), status.c_str());
   if (tty_) {
     std::fprintf(stderr, "\r%s\033[K%s", line, final ? "\n" : "");
   } else {

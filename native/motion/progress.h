@@ -34,9 +34,20 @@ class ProgressBar {
   int64_t total_;
   bool tty_;
   std::chrono::steady_clock::time_point start_, last_draw_;
+  int64_t first_done_ = -1;  // the first report, from which speed and ETA are measured
+  double first_seconds_ = 0;
   int last_percent_logged_ = -1;
 };
 
 std::string format_duration(double seconds);
+
+// Speed and remaining time measured from the first report (first_done at first_seconds), so that work resumed
+// part-way, such as a training run picked up at step 3,000 of 6,000, does not count as done in no time.
+struct ProgressEstimate {
+  double rate = 0;          // items per second; 0 until a second report
+  double eta_seconds = -1;  // negative while unknown
+};
+ProgressEstimate estimate_progress(int64_t first_done, double first_seconds, int64_t done, double seconds,
+                                   int64_t total);
 
 }  // namespace moddm

@@ -57,6 +57,15 @@ TEST_F(Evaluation, RealRowIsScoredAndRowsWithoutAModelAreSkippedWithReasons) {
   EXPECT_GE(real.fid.mean, 0.0);
   EXPECT_GT(real.diversity.mean, 0.0);
   EXPECT_GE(real.action_accuracy, 0.0);
+  // The per-action hits add up to the action accuracy over every labelled text.
+  int64_t hits = 0, count = 0;
+  for (const auto& [action, hc] : real.action_hits) {
+    EXPECT_LE(hc.first, hc.second) << action;
+    hits += hc.first;
+    count += hc.second;
+  }
+  EXPECT_EQ(count, real.motions);
+  EXPECT_DOUBLE_EQ(real.action_accuracy, double(hits) / double(count));
   EXPECT_EQ(r.rows[1].skipped, "no --model given");
   EXPECT_EQ(r.rows[2].skipped, "no --model given");
   ASSERT_EQ(r.sweep.size(), 1u);
@@ -64,6 +73,7 @@ TEST_F(Evaluation, RealRowIsScoredAndRowsWithoutAModelAreSkippedWithReasons) {
   std::string md = r.to_markdown();
   EXPECT_NE(md.find("Real motion (test)"), std::string::npos);
   EXPECT_NE(md.find("skipped: no --model given"), std::string::npos);
+  EXPECT_NE(md.find("recognised as their text's action"), std::string::npos);
   nlohmann::json j = r.to_json();
   EXPECT_EQ(j["rows"][0]["key"], "real");
   EXPECT_TRUE(j["rows"][0].contains("fid"));
