@@ -62,9 +62,15 @@ void ProgressBar::draw(int64_t done, const std::string& status, bool final) {
   const int filled = static_cast<int>(fraction * width + 0.5);
   std::string bar(filled, '#');
   bar.append(width - filled, '.');
+  // Slow work (seconds per motion) reads better as s/it than as "0.0 it/s".
+  char speed[32];
+  if (estimate.rate > 0 && estimate.rate < 1)
+    std::snprintf(speed, sizeof speed, "%.1f s/it", 1.0 / estimate.rate);
+  else
+    std::snprintf(speed, sizeof speed, "%.1f it/s", estimate.rate);
   char line[512];
-  std::snprintf(line, sizeof line, "%s [%s] %lld/%lld %.1f it/s %s %s %s", label_.c_str(), bar.c_str(),
-                static_cast<long long>(done), static_cast<long long>(total_), estimate.rate,
+  std::snprintf(line, sizeof line, "%s [%s] %lld/%lld %s %s %s %s", label_.c_str(), bar.c_str(),
+                static_cast<long long>(done), static_cast<long long>(total_), speed,
                 final ? "took" : "ETA", format_duration(final ? elapsed : estimate.eta_seconds).c_str(), status.c_str());
   if (tty_) {
     std::fprintf(stderr, "\r%s\033[K%s", line, final ? "\n" : "");
