@@ -380,7 +380,9 @@ PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& 
                 for (auto& caption : texts) caption = mirror_caption(caption);
               write_motion(out, variants[v].first, motion, texts);
               if (split == "train") local.add(motion.features);
-              produced.push_back({variants[v].first, split, source.recording, source.content, source.style,
+              // The mirrored copy of a right-hand wave is a left-hand wave: its label swaps sides as its captions do.
+              const std::string content = v == 1 ? mirror_caption(source.content) : source.content;
+              produced.push_back({variants[v].first, split, source.recording, content, source.style,
                                   begin + wb, begin + we - 1, motion.features.rows()});
             }
           }

@@ -6,7 +6,9 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <set>
+#include <sstream>
 #include <unistd.h>
 
 #include "motion/dataset_prepare.h"
@@ -161,6 +163,25 @@ TEST_F(PrepareTest, CaptionsAreVariedAndMirroredCopiesSwapSides) {
     EXPECT_NE(lines[i].find("right"), std::string::npos) << lines[i];
     EXPECT_NE(mirrored_lines[i].find("left"), std::string::npos) << mirrored_lines[i];
   }
+}
+
+TEST_F(PrepareTest, MirroredCopiesOfSidedActionsSwapTheirLabel) {
+  std::map<std::string, std::string> content;
+  std::ifstream in(root_ / "out" / "labels.tsv");
+  for (std::string line; std::getline(in, line);) {
+    std::istringstream fields(line);
+    std::string id, source, label;
+    std::getline(fields, id, '\t');
+    std::getline(fields, source, '\t');
+    std::getline(fields, label, '\t');
+    content[id] = label;
+  }
+  EXPECT_EQ(content["dataset-1_walk-right_normal_001"], "walk-right");
+  EXPECT_EQ(content["Mdataset-1_walk-right_normal_001"], "walk-left");
+  for (const auto& [id, label] : content)
+    if (id.rfind("Mdataset", 0) == 0 && label.find("left") == std::string::npos &&
+        label.find("right") == std::string::npos && content.count(id.substr(1)))
+      EXPECT_EQ(label, content[id.substr(1)]) << id;
 }
 
 TEST_F(PrepareTest, SplitsAreDeterministicAndKeepARecordingTogether) {
