@@ -110,9 +110,8 @@ def main(argv):
 
     ids, labels = read_split(args.data, "test")
     by_action = collections.defaultdict(list)
-    for clip in ids:
-        if not clip.startswith("M"):  # mirrored copies swap the hand; the originals suffice
-            by_action[labels[clip]["content"]].append(clip)
+    for clip in ids:  # mirrored copies (M...) included: their labels swap sides with their motion
+        by_action[labels[clip]["content"]].append(clip)
     generator = _moddm.Generator(args.model)
     rng = np.random.default_rng(args.seed)
     rows = {}

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Rebuilds models/default from the Bandai-Namco data (about 1 hour 50 minutes on two CPU cores).
+# Rebuilds models/default from the Bandai-Namco data (about 2 hours 30 minutes on two CPU cores).
 #   models/default/reproduce.sh [ARCHIVE] [WORK_DIR]
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -11,11 +11,12 @@ mkdir -p "$work"
 "$moddm" prepare "$work/bandai-namco-motion" "$work/data"
 # OpenBLAS's own threads fight ATen's on two cores; the library also sets this itself.
 export OPENBLAS_NUM_THREADS=1
-# These weights were trained before clips under 64 frames got their own batches: --short-window 0 repeats that.
 "$moddm" train vq --data "$work/data" --model "$work/run" --iterations 8000 --lr 3e-4 --warmup 300 \
-  --val-clips 120 --seed 1 --threads 2 --short-window 0
+  --val-clips 120 --seed 1 --threads 2
 "$moddm" tokens export --model "$work/run" --out "$work/ship" --half --data "$work/data"
 # One thread: on two cores it ran faster (1.0 it/s) than two threads (0.7 it/s).
 "$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 3000 --seed 1234 --threads 1
-# Guidance 3 won the `moddm eval` sweep (docs/RESULTS.md).
-"$moddm" model export --model "$work/ship" --out "$repo/models/default" --half --guidance 3
+# Then resumed on a 6,000-step schedule: the learning rate rises to the schedule's midpoint and decays again.
+"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 6000 --seed 1234 --threads 1 --resume
+# Guidance 2 won the `moddm eval` sweep (docs/RESULTS.md).
+"$moddm" model export --model "$work/ship" --out "$repo/models/default" --half --guidance 2
