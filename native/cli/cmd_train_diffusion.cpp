@@ -11,7 +11,7 @@ int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
   args.allow_only({"data", "model", "iterations", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
                    "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width",
-                   "text-layers", "steps", "dropout", "caption-drop", "aux-weight", "min-word-count"});
+                   "text-layers", "steps", "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from"});
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -22,6 +22,7 @@ int run(const std::vector<std::string>& argv) {
   o.seed = uint64_t(args.get_int("seed", int(o.seed)));
   o.threads = args.get_int("threads", o.threads);
   o.resume = args.has("resume");
+  o.init_from = args.get("init-from", "");
   o.val_every = args.get_int("val-every", int(o.val_every));
   o.checkpoint_every = args.get_int("checkpoint-every", int(o.checkpoint_every));
   o.log_every = args.get_int("log-every", int(o.log_every));

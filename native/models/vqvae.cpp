@@ -39,7 +39,8 @@ void VqConfig::validate() const {
   require(res_depth >= 1 && res_depth <= 8, "res_depth must be in [1, 8]");
   require(dilation_growth >= 1 && dilation_growth <= 9, "dilation_growth must be in [1, 9]");
   require(ema_decay > 0 && ema_decay < 1, "ema_decay must be in (0, 1)");
-  require(commitment_beta >= 0 && joint_loss_weight >= 0 && trajectory_loss_weight >= 0,
+  require(commitment_beta >= 0 && joint_loss_weight >= 0 && trajectory_loss_weight >= 0 &&
+              root_path_loss_weight >= 0,
           "loss weights must be non-negative");
 }
 
@@ -49,7 +50,7 @@ nlohmann::json VqConfig::to_json() const {
           {"down_sampling", down_sampling}, {"res_depth", res_depth},
           {"dilation_growth", dilation_growth}, {"ema_decay", ema_decay},
           {"commitment_beta", commitment_beta}, {"joint_loss_weight", joint_loss_weight},
-          {"trajectory_loss_weight", trajectory_loss_weight}};
+          {"trajectory_loss_weight", trajectory_loss_weight}, {"root_path_loss_weight", root_path_loss_weight}};
 }
 
 VqConfig VqConfig::from_json(const nlohmann::json& j) {
@@ -69,6 +70,7 @@ VqConfig VqConfig::from_json(const nlohmann::json& j) {
   c.joint_loss_weight = field(j, "joint_loss_weight", c.joint_loss_weight);
   // Files written before the trajectory term existed were trained without it.
   c.trajectory_loss_weight = field(j, "trajectory_loss_weight", 0.0);
+  c.root_path_loss_weight = field(j, "root_path_loss_weight", 0.0);
   try {
     c.validate();
   } catch (const std::invalid_argument& e) {
@@ -146,7 +148,31 @@ torch::Tensor VqVaeImpl::decode(const torch::Tensor& tokens) {
   return decode_latent(quantizer_->lookup(tokens));
 }
 
-std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x) {
+void VqVaeImpl::freeze_encoder() {
+  encoder_frozen_ = true;
+  for (auto& p : encoder_->parameters()) p.set_requires_grad(false);
+  quantizer_->eval();
+}
+
+void VqVaeImpl::train(bool on) {
+  torch::nn::Module::train(on);
+  if (encoder_frozen_) quantizer_->eval();
+}
+
+torch::Tensor root_xz_path(const torch::Tensor& raw) {
+  const int64_t b = raw.size(0), t = raw.size(1);
+  // Frame t moves by frame t-1's velocity, turned to the world by the heading accumulated up to frame t.
+  torch::Tensor previous = raw.narrow(1, 0, t - 1);
+  torch::Tensor zero = torch::zeros({b, 1}, raw.options());
+  const auto shifted = [&](int64_t dim) { return torch::cat({zero, previous.select(2, dim)}, 1); };
+  torch::Tensor angle = 2 * torch::cumsum(shifted(FeatureLayout::kRootRotVel), 1);  // heading is a half-angle
+  torch::Tensor vx = shifted(FeatureLayout::kRootLinVel), vz = shifted(FeatureLayout::kRootLinVel + 1);
+  torch::Tensor c = torch::cos(angle), s = torch::sin(angle);
+  return torch::cumsum(torch::stack({vx * c - vz * s, vx * s + vz * c}, 2), 1);
+}
+
+std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& mean,
+                                                    const torch::Tensor& std) {
   QuantizerOutput q = quantizer_->forward(encode_latent(x));
   torch::Tensor recon = decode_latent(q.quantized);
   VqLoss loss;
@@ -156,10 +182,18 @@ std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x) {
   const int64_t root_velocity_dims = FeatureLayout::kRootHeight;  // yaw rate and x/z velocity
   torch::Tensor drift = torch::cumsum(recon.narrow(2, 0, root_velocity_dims) - x.narrow(2, 0, root_velocity_dims), 1);
   loss.trajectory = drift.abs().mean() / x.size(1);
+  if (config_.root_path_loss_weight > 0) {
+    if (!mean.defined() || !std.defined())
+      throw std::invalid_argument("the root-path loss needs the normalisation (mean and std) of the features");
+    loss.root_path = (root_xz_path(recon * std + mean) - root_xz_path(x * std + mean)).abs().mean();
+  } else {
+    loss.root_path = torch::zeros({}, x.options());
+  }
   loss.commitment = q.commitment;
   loss.perplexity = q.perplexity;
   loss.total = loss.reconstruction + config_.joint_loss_weight * loss.joints +
-               config_.trajectory_loss_weight * loss.trajectory + config_.commitment_beta * loss.commitment;
+               config_.trajectory_loss_weight * loss.trajectory + config_.root_path_loss_weight * loss.root_path +
+               config_.commitment_beta * loss.commitment;
   return {recon, loss};
 }
 

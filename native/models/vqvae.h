@@ -27,6 +27,11 @@ struct VqConfig {
   // L1 on the running sum of the root-velocity error (dims 0:3), per window frame. Per-frame losses leave a
   // small steady bias in the decoded root speed, and the integrated root trajectory turns it into metres of drift.
   double trajectory_loss_weight = 0.3;
+  // L1 in metres between the decoded and the real root x/z path, integrated through the decoded yaw as
+  // features_to_joints does. The normalised losses weigh a yaw-rate error like any other feature, yet it turns
+  // every later step of the path; this term scores the path itself (docs/RESULTS.md: fine-tuning v3 with it
+  // cut the global test MPJPE without costing root-aligned accuracy).
+  double root_path_loss_weight = 2.0;
 
   int64_t frames_per_token() const { return int64_t{1} << down_sampling; }
   void validate() const;
@@ -35,8 +40,12 @@ struct VqConfig {
 };
 
 struct VqLoss {
-  torch::Tensor total, reconstruction, joints, trajectory, commitment, perplexity;
+  torch::Tensor total, reconstruction, joints, trajectory, root_path, commitment, perplexity;
 };
+
+// Root x/z positions (B, T, 2) of raw features (B, T, 263), starting at the origin: the differentiable
+// counterpart of the root path in features_to_joints.
+torch::Tensor root_xz_path(const torch::Tensor& raw);
 
 // Residual stack: blocks x + Conv1x1(ReLU(Conv_k3,dilation(ReLU(x)))), dilations growth^(depth-1) ... 1.
 class ResNet1DImpl : public torch::nn::Module {
@@ -58,8 +67,17 @@ class VqVaeImpl : public torch::nn::Module {
   torch::Tensor encode(const torch::Tensor& x);         // (B, T/4) int64 tokens
   torch::Tensor decode(const torch::Tensor& tokens);    // (B, T/4) -> (B, T, 263) normalised
   torch::Tensor decode_latent(const torch::Tensor& z);  // (B, h, T/4) -> (B, T, 263)
-  // Reconstruction and the training loss.
-  std::pair<torch::Tensor, VqLoss> forward(const torch::Tensor& x);
+  // Reconstruction and the training loss. mean/std (263,) undo the normalisation for the root-path loss and
+  // may be left undefined only when its weight is 0.
+  std::pair<torch::Tensor, VqLoss> forward(const torch::Tensor& x, const torch::Tensor& mean = {},
+                                           const torch::Tensor& std = {});
+
+  // Keeps the encoder and the codebook as they are (no gradients, no EMA updates, no code resets), so that
+  // training changes only the decoder and every token sequence keeps meaning the same motion: a fine-tuned
+  // decoder then serves a diffusion model trained on the old tokens.
+  void freeze_encoder();
+  bool encoder_frozen() const { return encoder_frozen_; }
+  void train(bool on = true) override;
 
   const VqConfig& config() const { return config_; }
   Quantizer quantizer() const { return quantizer_; }
@@ -68,6 +86,7 @@ class VqVaeImpl : public torch::nn::Module {
   VqConfig config_;
   torch::nn::Sequential encoder_{nullptr}, decoder_{nullptr};
   Quantizer quantizer_{nullptr};
+  bool encoder_frozen_ = false;
 };
 TORCH_MODULE(VqVae);
 

@@ -302,8 +302,20 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
 
   DiffusionConfig config = o.config;
   Vocabulary vocabulary;
+  MotionDiffusion initial{nullptr};
   if (resuming) {
     read_checkpoint_header(checkpoint_path, config, vocabulary);
+  } else if (!o.init_from.empty()) {
+    nlohmann::json manifest;
+    initial = load_diffusion(o.init_from, vocabulary, manifest);
+    // Its architecture, vocabulary and sampling defaults; the training settings asked for now.
+    config = initial->config();
+    config.caption_drop = o.config.caption_drop;
+    config.aux_weight = o.config.aux_weight;
+    if (config.frames_per_token != fpt)
+      throw std::invalid_argument("--init-from " + o.init_from + " was trained on " +
+                                  std::to_string(config.frames_per_token) + " frames per token, the VQ-VAE of " +
+                                  o.model_dir + " has " + std::to_string(fpt));
   } else {
     vocabulary = Vocabulary::build(caption_texts(train_clips), o.min_word_count);
     config.text.vocab_size = vocabulary.size();
@@ -313,8 +325,10 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   }
   config.validate();
   if (config.denoiser.num_codes != tokenizer.codebook_size())
-    throw std::runtime_error("checkpoint " + checkpoint_path + " was trained on another VQ-VAE (" +
-                             std::to_string(config.denoiser.num_codes) + " codes); delete it to start afresh");
+    throw std::runtime_error((initial ? "--init-from " + o.init_from : "checkpoint " + checkpoint_path) +
+                             " was trained on a VQ-VAE of " + std::to_string(config.denoiser.num_codes) +
+                             " codes, " + o.model_dir + " has " + std::to_string(tokenizer.codebook_size()) +
+                             (initial ? "" : "; delete the checkpoint to start afresh"));
   const int64_t min_train_tokens = 4;  // shorter clips teach little; generation starts at config.min_tokens
   auto train_segments = make_segments(train_clips, vocabulary, config.fps, fpt, min_train_tokens);
   auto val_segments = make_segments(val_clips, vocabulary, config.fps, fpt, min_train_tokens);
@@ -327,6 +341,10 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
 
   torch::manual_seed(o.seed);
   MotionDiffusion model(config);
+  if (initial) {
+    model_file::assign_module_tensors(*model, model_file::module_tensors(*initial), o.init_from);
+    log("initialised from " + o.init_from);
+  }
   MaskAndReplaceSchedule schedule(config.denoiser.num_codes, config.denoiser.steps);
   StepSampler step_sampler(config.denoiser.steps);
   torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(o.lr).betas({0.9, 0.96}).weight_decay(o.weight_decay));
@@ -364,6 +382,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"batch", o.batch},
                         {"lr", o.lr},
                         {"seed", o.seed},
+                        {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},
                         {"threads", o.threads},
                         {"seconds", elapsed()},
                         {"train_clips", train_clips.size()},

@@ -64,6 +64,9 @@ struct TrainDiffusionOptions {
   uint64_t seed = 1234;
   int threads = 1;
   bool resume = false;
+  // Start from a trained diffusion model directory: its architecture, vocabulary and weights (a fine-tune, e.g. on
+  // a retrained tokenizer's codes); config's caption_drop and aux_weight still apply.
+  std::string init_from;
   int64_t val_every = 500;
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <cstring>
@@ -24,7 +25,7 @@ namespace moddm {
 namespace {
 
 constexpr const char* kCsvHeader =
-    "step,seconds,lr,loss,reconstruction,joints,trajectory,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
+    "step,seconds,lr,loss,reconstruction,joints,trajectory,root_path,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
     "val_root_aligned_mpjpe_mm,val_usage_pct,val_perplexity";
 
 torch::Tensor string_tensor(const std::string& s) {
@@ -59,18 +60,27 @@ void save_checkpoint(const std::string& path, VqVae& model, const torch::optim::
   archive.write("best_step", torch::tensor(c.best_step, torch::kLong));
   archive.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
   archive.write("sampler_rng", string_tensor(sampler.state()));
+  archive.write("freeze_encoder", torch::tensor(model->encoder_frozen()));
   std::string tmp = path + ".tmp";
   archive.save_to(tmp);
   fs::rename(tmp, path);
 }
 
-VqConfig checkpoint_config(const std::string& path) {
+// What the model must be built as before the checkpoint's weights and optimiser state can load into it.
+struct CheckpointSetup {
+  VqConfig config;
+  bool freeze_encoder = false;
+};
+
+CheckpointSetup checkpoint_setup(const std::string& path) {
   try {
     torch::serialize::InputArchive archive;
     archive.load_from(path);
-    torch::Tensor config;
+    torch::Tensor config, frozen;
     archive.read("config", config);
-    return VqConfig::from_json(nlohmann::json::parse(tensor_string(config)));
+    CheckpointSetup setup{VqConfig::from_json(nlohmann::json::parse(tensor_string(config)))};
+    if (archive.try_read("freeze_encoder", frozen)) setup.freeze_encoder = frozen.item<bool>();
+    return setup;
   } catch (const c10::Error& e) {
     throw std::runtime_error("checkpoint " + path + " is truncated or corrupt; delete it to start afresh");
   }
@@ -98,6 +108,16 @@ Checkpoint load_checkpoint(const std::string& path, VqVae& model, torch::optim::
                              std::string(e.what_without_backtrace()).substr(0, 160) +
                              "); delete it to start afresh");
   }
+  return c;
+}
+
+// The trained model's architecture with the losses asked for now.
+VqConfig with_architecture_of(const VqConfig& trained, const VqConfig& requested) {
+  VqConfig c = trained;
+  c.commitment_beta = requested.commitment_beta;
+  c.joint_loss_weight = requested.joint_loss_weight;
+  c.trajectory_loss_weight = requested.trajectory_loss_weight;
+  c.root_path_loss_weight = requested.root_path_loss_weight;
   return c;
 }
 
@@ -183,9 +203,20 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   const std::string log_path = (fs::path(o.model_dir) / kVqTrainLog).string();
 
   VqConfig config = o.config;
+  bool freeze = o.freeze_encoder;
   const bool resuming = o.resume && fs::exists(checkpoint_path);
   if (o.resume && !resuming) log("no checkpoint at " + checkpoint_path + "; starting afresh");
-  if (resuming) config = checkpoint_config(checkpoint_path);
+  std::optional<MotionTokenizer> initial;
+  if (resuming) {
+    CheckpointSetup setup = checkpoint_setup(checkpoint_path);
+    config = setup.config;
+    freeze = setup.freeze_encoder;
+  } else if (!o.init_from.empty()) {
+    initial = MotionTokenizer::load(o.init_from);
+    config = with_architecture_of(initial->config(), o.config);
+  }
+  if (freeze && !resuming && !initial)
+    throw std::invalid_argument("--freeze-encoder needs --init-from: a fresh encoder has nothing to keep");
   if (o.window % config.frames_per_token() != 0 || o.short_window % config.frames_per_token() != 0)
     throw std::invalid_argument("--window and --short-window must be multiples of " +
                                 std::to_string(config.frames_per_token()));
@@ -198,9 +229,20 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
 
   torch::manual_seed(o.seed);
   VqVae model(config);
+  if (initial) {
+    const auto same = [](const torch::Tensor& a, const torch::Tensor& b) { return torch::allclose(a, b, 1e-5, 1e-7); };
+    if (!same(initial->mean(), train.mean()) || !same(initial->std(), train.std()))
+      throw std::invalid_argument("--init-from " + o.init_from + " was trained with another normalisation than " +
+                                  o.data_dir + "/Mean.npy and Std.npy; start from a model trained on this data");
+    model_file::assign_module_tensors(*model, model_file::module_tensors(*initial->model()), o.init_from);
+    log("initialised from " + o.init_from);
+  }
+  if (freeze) model->freeze_encoder();
   model->train();
-  torch::optim::AdamW optimizer(model->parameters(),
-                                torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
+  std::vector<torch::Tensor> trained;
+  for (const auto& p : model->parameters())
+    if (p.requires_grad()) trained.push_back(p);
+  torch::optim::AdamW optimizer(trained, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
   // A short window as long as the window leaves no clip for short batches.
   const int64_t short_window = std::min(o.short_window, o.window);
   WindowSampler sampler(train, o.window, o.seed, short_window);
@@ -234,7 +276,9 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
                             {"window", o.window},
                             {"short_window", short_window},
                             {"lr", o.lr},
-                            {"seed", o.seed}};
+                            {"seed", o.seed},
+                            {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},
+                            {"freeze_encoder", freeze}};
   TrainVqResult result;
   result.best_step = state.best_step;
   std::ofstream csv(log_path, std::ios::app);
@@ -243,7 +287,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   const auto elapsed = [&] {
     return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   };
-  double sum_loss = 0, sum_recon = 0, sum_joints = 0, sum_trajectory = 0, sum_commit = 0, sum_ppl = 0;
+  double sum_loss = 0, sum_recon = 0, sum_joints = 0, sum_trajectory = 0, sum_path = 0, sum_commit = 0, sum_ppl = 0;
   int64_t sum_n = 0;
   const int64_t first_step = state.step;
 
@@ -283,7 +327,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     for (auto& group : optimizer.param_groups())
       static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
     torch::Tensor x = sampler.sample(o.batch);
-    auto [recon, loss] = model->forward(x);
+    auto [recon, loss] = model->forward(x, train.mean(), train.std());
     optimizer.zero_grad();
     loss.total.backward();
     torch::nn::utils::clip_grad_norm_(model->parameters(), o.clip_grad_norm);
@@ -298,6 +342,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     sum_recon += loss.reconstruction.item<double>();
     sum_joints += loss.joints.item<double>();
     sum_trajectory += loss.trajectory.item<double>();
+    sum_path += loss.root_path.item<double>();
     sum_commit += loss.commitment.item<double>();
     sum_ppl += loss.perplexity.item<double>();
     ++sum_n;
@@ -308,7 +353,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     if (do_log) {
       std::string row = std::to_string(step) + "," + format_double(elapsed(), 8) + "," + format_double(lr) + "," +
                         format_double(sum_loss / sum_n) + "," + format_double(sum_recon / sum_n) + "," +
-                        format_double(sum_joints / sum_n) + "," + format_double(sum_trajectory / sum_n) + "," +
+                        format_double(sum_joints / sum_n) + "," + format_double(sum_trajectory / sum_n) + "," + format_double(sum_path / sum_n) + "," +
                         format_double(sum_commit / sum_n) + "," +
                         format_double(sum_ppl / sum_n);
       if (do_val) {
@@ -320,7 +365,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
       }
       csv << row << "\n";
       csv.flush();
-      sum_loss = sum_recon = sum_joints = sum_trajectory = sum_commit = sum_ppl = 0;
+      sum_loss = sum_recon = sum_joints = sum_trajectory = sum_path = sum_commit = sum_ppl = 0;
       sum_n = 0;
     }
     if ((o.checkpoint_every > 0 && step % o.checkpoint_every == 0) || last) {

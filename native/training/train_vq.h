@@ -32,6 +32,10 @@ struct TrainVqOptions {
   uint64_t seed = 1234;
   int threads = 2;
   bool resume = false;          // continue from MODEL_DIR/checkpoint.pt
+  // Start from a trained tokenizer's weights and architecture (config's loss weights still apply); it must
+  // have been trained with this dataset's normalisation.
+  std::string init_from;
+  bool freeze_encoder = false;  // train the decoder only (VqVaeImpl::freeze_encoder); kept across --resume
   int64_t val_every = 500;
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;       // CSV rows of running training figures

@@ -6,6 +6,7 @@
 #include "models/model_file.h"
 #include "models/quantizer.h"
 #include "models/vqvae.h"
+#include "motion/feature_codec.h"
 #include "motion/npy.h"
 
 namespace fs = std::filesystem;
@@ -18,6 +19,7 @@ VqConfig tiny_config() {
   c.width = 16;
   c.code_dim = 8;
   c.codebook_size = 16;
+  c.root_path_loss_weight = 0;  // its own tests give the normalisation it needs
   return c;
 }
 
@@ -155,13 +157,97 @@ TEST(VqVae, TrajectoryLossIsMeanRunningRootVelocityError) {
               1e-6);
 }
 
+TEST(RootXzPath, MatchesTheRootPathOfFeaturesToJoints) {
+  NpyArray clip = read_npy(std::string(MODDM_FIXTURES) + "/012314_new_joint_vecs.npy");
+  const int64_t frames = clip.shape[0];
+  Features f = Eigen::Map<const Features>(clip.data.data(), frames, kFeatureDim);
+  // The fixture barely leaves its spot; a walk that turns a full circle and more tests the rotation too.
+  for (int64_t t = 0; t < frames; ++t) {
+    f(t, FeatureLayout::kRootRotVel) = 0.02 + 0.01 * std::sin(0.1 * t);
+    f(t, FeatureLayout::kRootLinVel) = 0.01 * std::cos(0.05 * t);
+    f(t, FeatureLayout::kRootLinVel + 1) = 0.06;
+  }
+  Joints joints = features_to_joints(f);
+  torch::Tensor raw = torch::empty({1, frames, kFeatureDim}, torch::kFloat64);
+  Eigen::Map<Features>(raw.data_ptr<double>(), frames, kFeatureDim) = f;
+  torch::Tensor path = root_xz_path(raw.to(torch::kFloat32));
+  ASSERT_EQ(path.sizes(), (std::vector<int64_t>{1, frames, 2}));
+  double max_error = 0, farthest = 0;
+  for (int64_t t = 0; t < frames; ++t) {
+    max_error = std::max(max_error, std::abs(path[0][t][0].item<double>() - joints(t, 0)));
+    max_error = std::max(max_error, std::abs(path[0][t][1].item<double>() - joints(t, 2)));
+    farthest = std::max(farthest, std::hypot(joints(t, 0), joints(t, 2)));
+  }
+  EXPECT_LT(max_error, 1e-4) << "metres, over " << frames << " frames";
+  EXPECT_GT(farthest, 1.0);
+}
+
+TEST(VqVae, RootPathLossIsTheMeanPathErrorInMetresAndNeedsTheNormalisation) {
+  VqConfig config = tiny_config();
+  config.root_path_loss_weight = 2.0;
+  VqVae model = initialised_model(tiny_config());
+  VqVae with_path(config);
+  model_file::assign_module_tensors(*with_path, model_file::module_tensors(*model), "the initialised model");
+  with_path->eval();
+  torch::NoGradGuard no_grad;
+  torch::Tensor x = torch::randn({2, 16, kFeatureDim});
+  torch::Tensor mean = torch::randn({kFeatureDim}) * 0.01, std = torch::rand({kFeatureDim}) * 0.02 + 0.01;
+  EXPECT_THROW(with_path->forward(x), std::invalid_argument);
+  auto [recon, loss] = with_path->forward(x, mean, std);
+  torch::Tensor a = root_xz_path(recon * std + mean), b = root_xz_path(x * std + mean);
+  EXPECT_NEAR(loss.root_path.item<double>(), (a - b).abs().mean().item<double>(), 1e-7);
+  EXPECT_GT(loss.root_path.item<double>(), 0);
+  EXPECT_NEAR(loss.total.item<double>(),
+              (loss.reconstruction + 0.5 * loss.joints + 0.3 * loss.trajectory + 2.0 * loss.root_path +
+               0.02 * loss.commitment).item<double>(),
+              1e-6);
+}
+
+// Decoder-only fine-tuning must leave every token as it was, or a diffusion model trained on them breaks.
+TEST(VqVae, FrozenEncoderTrainsOnlyTheDecoder) {
+  VqVae model = initialised_model(tiny_config());
+  torch::Tensor x = torch::randn({4, 32, kFeatureDim});
+  model->eval();
+  const torch::Tensor tokens_before = model->encode(x);
+  model_file::TensorMap before;
+  for (const auto& [name, t] : model_file::module_tensors(*model)) before[name] = t.clone();
+  model->freeze_encoder();
+  model->train();
+  model->eval();
+  model->train();  // switching modes must not wake the codebook's EMA
+  std::vector<torch::Tensor> trained;
+  for (const auto& p : model->parameters())
+    if (p.requires_grad()) trained.push_back(p);
+  torch::optim::AdamW optimizer(trained, torch::optim::AdamWOptions(1e-2));
+  for (int step = 0; step < 3; ++step) {
+    auto [recon, loss] = model->forward(x + 0.5 * torch::randn_like(x));
+    optimizer.zero_grad();
+    loss.total.backward();
+    optimizer.step();
+  }
+  bool decoder_changed = false;
+  for (const auto& [name, t] : model_file::module_tensors(*model)) {
+    if (name.rfind("decoder.", 0) == 0)
+      decoder_changed |= !torch::equal(t, before.at(name));
+    else
+      EXPECT_TRUE(torch::equal(t, before.at(name))) << name << " changed under a frozen encoder";
+  }
+  EXPECT_TRUE(decoder_changed);
+  model->eval();
+  EXPECT_TRUE(torch::equal(model->encode(x), tokens_before));
+}
+
 TEST(VqConfig, RoundTripsAndRejectsBadValues) {
   VqConfig c = tiny_config();
+  c.root_path_loss_weight = 1.5;
   VqConfig back = VqConfig::from_json(c.to_json());
   EXPECT_EQ(back.to_json(), c.to_json());
+  EXPECT_EQ(back.root_path_loss_weight, 1.5);
   nlohmann::json j = c.to_json();
   j.erase("trajectory_loss_weight");
   EXPECT_EQ(VqConfig::from_json(j).trajectory_loss_weight, 0.0) << "older files were trained without the term";
+  j.erase("root_path_loss_weight");
+  EXPECT_EQ(VqConfig::from_json(j).root_path_loss_weight, 0.0) << "older files were trained without the term";
   j["codebook_size"] = 1;
   EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("codebook_size"), std::string::npos);
   j.erase("width");

@@ -5,6 +5,7 @@
 #include <random>
 #include <sstream>
 
+#include "models/model_file.h"
 #include "models/motion_generator.h"
 #include "motion/npy.h"
 #include "training/train_diffusion.h"
@@ -133,6 +134,49 @@ TEST(TrainDiffusion, ResumeContinuesFromTheCheckpoint) {
   EXPECT_EQ(r.step, 40);
   auto val = validation_losses(s.model / kDiffusionTrainLog);
   EXPECT_EQ(val.size(), 2u);  // one row per validation, none duplicated by the resume
+}
+
+TEST(TrainDiffusion, InitFromStartsFromTheTrainedModelsWeightsAndVocabulary) {
+  TinySetup s;
+  train_diffusion(s.options(20));
+  Vocabulary base_vocabulary;
+  nlohmann::json manifest;
+  MotionDiffusion base = load_diffusion(s.model.string(), base_vocabulary, manifest);
+
+  const fs::path tuned = s.root / "tuned";
+  fs::create_directories(tuned);
+  for (const char* f : {"vqvae.json", "vqvae.pt"}) fs::copy_file(s.model / f, tuned / f);
+  auto o = s.options(1);
+  o.model_dir = tuned.string();
+  o.init_from = s.model.string();
+  o.config.denoiser.width = 64;  // the architecture comes from --init-from
+  o.min_word_count = 100;        // and so does the vocabulary
+  o.lr = 1e-12;                  // one step that cannot move the weights measurably
+  train_diffusion(o);
+  Vocabulary vocabulary;
+  MotionDiffusion after = load_diffusion(tuned.string(), vocabulary, manifest);
+  EXPECT_EQ(after->config().denoiser.width, 32);
+  EXPECT_EQ(vocabulary.to_json(), base_vocabulary.to_json());
+  EXPECT_EQ(manifest["training"]["init_from"], fs::absolute(s.model).string());
+  const auto base_tensors = model_file::module_tensors(*base);
+  for (const auto& [name, t] : model_file::module_tensors(*after))
+    EXPECT_TRUE(torch::allclose(t, base_tensors.at(name), 1e-5, 1e-6)) << name;
+
+  VqConfig other;
+  other.width = 16;
+  other.code_dim = 8;
+  other.codebook_size = 32;
+  other.res_depth = 1;
+  VqVae vq(other);
+  vq->quantizer()->initialise(torch::randn({64, 8}));
+  save_vqvae(tuned.string(), vq, torch::zeros({kFeatureDim}), torch::ones({kFeatureDim}), {{"note", "test"}});
+  fs::remove(tuned / kDiffusionCheckpoint);
+  try {
+    train_diffusion(o);
+    ADD_FAILURE() << "a diffusion model of 16 codes was fine-tuned on a 32-code VQ-VAE";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("--init-from"), std::string::npos) << e.what();
+  }
 }
 
 TEST(TrainDiffusion, RejectsAModelDirectoryWithoutVqVae) {

@@ -178,7 +178,7 @@ TEST(TrainVq, ShortRunLowersReconstructionLossAndSavesModel) {
   torch::manual_seed(o.seed);
   VqVae untrained(o.config);
   untrained->train();
-  untrained->forward(WindowSampler(val, 32, 1).sample(16));  // initialise the codebook as training does
+  untrained->forward(WindowSampler(val, 32, 1).sample(16), val.mean(), val.std());  // initialise the codebook as training does
   const double before = validate_vq(untrained, val).reconstruction;
   TrainVqResult r = train_vq(o);
   EXPECT_EQ(r.step, 120);
@@ -191,6 +191,47 @@ TEST(TrainVq, ShortRunLowersReconstructionLossAndSavesModel) {
   EXPECT_EQ(tok.manifest()["training"]["iterations"], r.best_step);
   EXPECT_TRUE(fs::exists(model / kVqTrainLog));
   EXPECT_TRUE(fs::exists(model / kVqCheckpoint));
+  fs::remove_all(data);
+}
+
+TEST(TrainVq, DecoderFineTuneKeepsTheTokensAndSurvivesResume) {
+  fs::path data = make_tiny_dataset("finetune");
+  TrainVqOptions base = tiny_options(data, data / "base");
+  base.iterations = 20;
+  train_vq(base);
+
+  TrainVqOptions tune = tiny_options(data, data / "tuned");
+  tune.iterations = 10;
+  tune.init_from = (data / "base").string();
+  tune.freeze_encoder = true;
+  tune.config.root_path_loss_weight = 5.0;
+  tune.config.width = 8;  // the architecture comes from --init-from
+  std::atomic<bool> stop{false};
+  tune.stop = &stop;
+  tune.progress = [&](int64_t done, int64_t, const std::string&) {
+    if (done == 4) stop = true;
+    return true;
+  };
+  EXPECT_TRUE(train_vq(tune).interrupted);
+  stop = false;
+  tune.progress = nullptr;
+  tune.resume = true;
+  tune.freeze_encoder = false;  // the checkpoint remembers
+  EXPECT_EQ(train_vq(tune).step, 10);
+
+  MotionTokenizer a = MotionTokenizer::load((data / "base").string()), b = MotionTokenizer::load((data / "tuned").string());
+  EXPECT_EQ(b.config().width, 32);
+  EXPECT_EQ(b.config().root_path_loss_weight, 5.0);
+  EXPECT_TRUE(b.manifest()["training"]["freeze_encoder"].get<bool>());
+  MotionDataset val = MotionDataset::load(data.string(), "val", {false, 4});
+  torch::Tensor raw = val.clip_tensor(0).narrow(0, 0, 64).unsqueeze(0);
+  torch::Tensor tokens = a.encode_batch(raw);
+  EXPECT_TRUE(torch::equal(b.encode_batch(raw), tokens));
+  EXPECT_FALSE(torch::equal(b.decode_batch(tokens), a.decode_batch(tokens))) << "the decoder must have trained";
+
+  TrainVqOptions fresh = tiny_options(data, data / "fresh");
+  fresh.freeze_encoder = true;
+  EXPECT_THROW(train_vq(fresh), std::invalid_argument);
   fs::remove_all(data);
 }
 

@@ -1,0 +1,67 @@
+#!/usr/bin/python3
+"""Where a tokenizer's global MPJPE comes from: the root path it decodes, taken apart channel by channel.
+
+usage: root_path_errors.py --model MODEL_DIR --data DATA_DIR [--split test] [--every 1]
+
+Each clip is encoded and decoded; the decoded root channels are then swapped one at a time for the real ones,
+and the global MPJPE (metres -> mm, joints from the features as features_to_joints recovers them) is measured
+again. It also fits how much of the real turning the decoder keeps (decoded / real total heading change per
+clip, least squares: 1 keeps it all).
+"""
+import argparse
+import os
+import sys
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "build", "native", "python"))
+import _moddm  # noqa: E402
+
+
+def global_mpjpe_mm(real, decoded):
+    a, b = _moddm.features_to_joints(real), _moddm.features_to_joints(decoded)
+    return 1000 * float(np.linalg.norm(a - b, axis=-1).mean())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--every", type=int, default=1, help="measure every N-th clip of the split")
+    args = ap.parse_args()
+    layout = _moddm.FEATURE_LAYOUT
+    yaw = layout["root_rot_vel"][0]
+    velocity = slice(*layout["root_lin_vel"])
+    root = slice(layout["root_rot_vel"][0], layout["root_height"][1])
+    swaps = {"decoded as is": [], "real yaw rate": [yaw], "real x/z velocity": [velocity],
+             "real yaw rate, x/z velocity and height": [root]}
+
+    tokenizer = _moddm.VqVae(args.model)
+    frames_per_token = 2 ** tokenizer.config["down_sampling"]
+    names = open(os.path.join(args.data, f"{args.split}.txt")).read().split()[:: args.every]
+    errors = {name: [] for name in swaps}
+    real_turn, decoded_turn = [], []
+    for name in names:
+        real = np.load(os.path.join(args.data, "new_joint_vecs", name + ".npy")).astype(np.float32)
+        real = real[: len(real) // frames_per_token * frames_per_token]
+        decoded = tokenizer.decode(tokenizer.encode(real))
+        for label, channels in swaps.items():
+            mixed = decoded.copy()
+            for c in channels:
+                mixed[:, c] = real[:, c]
+            errors[label].append(global_mpjpe_mm(real, mixed))
+        real_turn.append(2 * real[:, yaw].sum())  # the feature is half the heading's rate
+        decoded_turn.append(2 * decoded[:, yaw].sum())
+
+    print(f"{args.model} on {len(names)} {args.split} clips: global MPJPE (mm, mean over clips)")
+    for label, values in errors.items():
+        print(f"  {label:40s} {np.mean(values):7.1f}")
+    r, d = np.array(real_turn), np.array(decoded_turn)
+    print(f"turning kept (decoded / real heading change per clip): {float((r * d).sum() / (r * r).sum()):.3f}; "
+          f"mean |heading error| at the clip's end {np.degrees(np.abs(d - r)).mean():.1f} deg "
+          f"(mean |turn| {np.degrees(np.abs(r)).mean():.1f} deg)")
+
+
+if __name__ == "__main__":
+    main()
