@@ -382,6 +382,9 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
       }
     }
   }
+  // A model directory always holds a model, even when the run stopped before its first validation; that
+  // validation is the best so far, and the checkpoint written next must know it or a resumed run overwrites it.
+  if (!fs::exists(fs::path(o.model_dir) / kVqManifest) && step > 0) run_validation(step);
   state.step = step;
   state.seconds = elapsed();
   if (result.interrupted) {
@@ -389,8 +392,6 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     log("interrupted at step " + std::to_string(step) + "; checkpoint saved to " + checkpoint_path +
         " (continue with --resume)");
   }
-  // A model directory always holds a model, even when the run stopped before its first validation.
-  if (!fs::exists(fs::path(o.model_dir) / kVqManifest) && step > 0) run_validation(step);
   result.step = step;
   result.seconds = state.seconds;
   return result;

@@ -252,6 +252,15 @@ TEST(TrainVq, ResumeContinuesExactlyAndStopSavesCheckpoint) {
   TrainVqResult first = train_vq(split);
   EXPECT_TRUE(first.interrupted);
   EXPECT_EQ(first.step, 5);
+  {
+    // The stop's validation saved the model as the best so far; the checkpoint must say so, or the resumed run
+    // replaces that model with any later, worse one.
+    torch::serialize::InputArchive archive;
+    archive.load_from((data / "split" / kVqCheckpoint).string());
+    torch::Tensor best_step;
+    archive.read("best_step", best_step);
+    EXPECT_EQ(best_step.item<int64_t>(), 5);
+  }
   stop = false;
   split.progress = nullptr;
   split.resume = true;
