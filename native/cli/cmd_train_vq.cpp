@@ -10,7 +10,7 @@ namespace {
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume", "freeze-encoder"});
   args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "width", "code-dim", "codes",
-                   "lr", "warmup", "trajectory-loss", "root-path-loss", "init-from", "freeze-encoder", "seed", "threads", "resume", "val-every", "checkpoint-every",
+                   "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed", "threads", "resume", "val-every", "checkpoint-every",
                    "log-every", "val-clips"});
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
@@ -24,6 +24,7 @@ int run(const std::vector<std::string>& argv) {
   o.config.codebook_size = args.get_int("codes", static_cast<int>(o.config.codebook_size));
   o.config.trajectory_loss_weight = args.get_double("trajectory-loss", o.config.trajectory_loss_weight);
   o.config.root_path_loss_weight = args.get_double("root-path-loss", o.config.root_path_loss_weight);
+  o.config.global_joint_loss_weight = args.get_double("global-joint-loss", o.config.global_joint_loss_weight);
   o.init_from = args.get("init-from", "");
   o.freeze_encoder = args.has("freeze-encoder");
   o.lr = args.get_double("lr", o.lr);

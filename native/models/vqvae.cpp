@@ -40,7 +40,7 @@ void VqConfig::validate() const {
   require(dilation_growth >= 1 && dilation_growth <= 9, "dilation_growth must be in [1, 9]");
   require(ema_decay > 0 && ema_decay < 1, "ema_decay must be in (0, 1)");
   require(commitment_beta >= 0 && joint_loss_weight >= 0 && trajectory_loss_weight >= 0 &&
-              root_path_loss_weight >= 0,
+              root_path_loss_weight >= 0 && global_joint_loss_weight >= 0,
           "loss weights must be non-negative");
 }
 
@@ -50,7 +50,8 @@ nlohmann::json VqConfig::to_json() const {
           {"down_sampling", down_sampling}, {"res_depth", res_depth},
           {"dilation_growth", dilation_growth}, {"ema_decay", ema_decay},
           {"commitment_beta", commitment_beta}, {"joint_loss_weight", joint_loss_weight},
-          {"trajectory_loss_weight", trajectory_loss_weight}, {"root_path_loss_weight", root_path_loss_weight}};
+          {"trajectory_loss_weight", trajectory_loss_weight}, {"root_path_loss_weight", root_path_loss_weight},
+          {"global_joint_loss_weight", global_joint_loss_weight}};
 }
 
 VqConfig VqConfig::from_json(const nlohmann::json& j) {
@@ -71,6 +72,7 @@ VqConfig VqConfig::from_json(const nlohmann::json& j) {
   // Files written before the trajectory term existed were trained without it.
   c.trajectory_loss_weight = field(j, "trajectory_loss_weight", 0.0);
   c.root_path_loss_weight = field(j, "root_path_loss_weight", 0.0);
+  c.global_joint_loss_weight = field(j, "global_joint_loss_weight", 0.0);
   try {
     c.validate();
   } catch (const std::invalid_argument& e) {
@@ -159,7 +161,15 @@ void VqVaeImpl::train(bool on) {
   if (encoder_frozen_) quantizer_->eval();
 }
 
-torch::Tensor root_xz_path(const torch::Tensor& raw) {
+namespace {
+
+// What turns frame t's root-relative vectors into the world: the heading's cosine and sine (B, T) and the root
+// x/z path (B, T, 2).
+struct RootFrame {
+  torch::Tensor cos, sin, xz;
+};
+
+RootFrame root_frame(const torch::Tensor& raw) {
   const int64_t b = raw.size(0), t = raw.size(1);
   // Frame t moves by frame t-1's velocity, turned to the world by the heading accumulated up to frame t.
   torch::Tensor previous = raw.narrow(1, 0, t - 1);
@@ -168,7 +178,23 @@ torch::Tensor root_xz_path(const torch::Tensor& raw) {
   torch::Tensor angle = 2 * torch::cumsum(shifted(FeatureLayout::kRootRotVel), 1);  // heading is a half-angle
   torch::Tensor vx = shifted(FeatureLayout::kRootLinVel), vz = shifted(FeatureLayout::kRootLinVel + 1);
   torch::Tensor c = torch::cos(angle), s = torch::sin(angle);
-  return torch::cumsum(torch::stack({vx * c - vz * s, vx * s + vz * c}, 2), 1);
+  return {c, s, torch::cumsum(torch::stack({vx * c - vz * s, vx * s + vz * c}, 2), 1)};
+}
+
+}  // namespace
+
+torch::Tensor root_xz_path(const torch::Tensor& raw) { return root_frame(raw).xz; }
+
+torch::Tensor global_joints(const torch::Tensor& raw) {
+  const int64_t b = raw.size(0), t = raw.size(1);
+  const RootFrame root = root_frame(raw);
+  torch::Tensor ric = raw.narrow(2, FeatureLayout::kRic, 3 * (kNumJoints - 1)).reshape({b, t, kNumJoints - 1, 3});
+  torch::Tensor c = root.cos.unsqueeze(2), s = root.sin.unsqueeze(2);
+  torch::Tensor x = root.xz.select(2, 0).unsqueeze(2), z = root.xz.select(2, 1).unsqueeze(2);
+  torch::Tensor px = ric.select(3, 0), py = ric.select(3, 1), pz = ric.select(3, 2);
+  torch::Tensor body = torch::stack({px * c - pz * s + x, py, px * s + pz * c + z}, 3);
+  torch::Tensor pelvis = torch::stack({x, raw.narrow(2, FeatureLayout::kRootHeight, 1), z}, 3);
+  return torch::cat({pelvis, body}, 2);
 }
 
 std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x, const torch::Tensor& mean,
@@ -182,17 +208,22 @@ std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x, cons
   const int64_t root_velocity_dims = FeatureLayout::kRootHeight;  // yaw rate and x/z velocity
   torch::Tensor drift = torch::cumsum(recon.narrow(2, 0, root_velocity_dims) - x.narrow(2, 0, root_velocity_dims), 1);
   loss.trajectory = drift.abs().mean() / x.size(1);
-  if (config_.root_path_loss_weight > 0) {
-    if (!mean.defined() || !std.defined())
-      throw std::invalid_argument("the root-path loss needs the normalisation (mean and std) of the features");
-    loss.root_path = (root_xz_path(recon * std + mean) - root_xz_path(x * std + mean)).abs().mean();
-  } else {
-    loss.root_path = torch::zeros({}, x.options());
-  }
+  if ((config_.root_path_loss_weight > 0 || config_.global_joint_loss_weight > 0) &&
+      (!mean.defined() || !std.defined()))
+    throw std::invalid_argument("the root-path and global-joint losses need the normalisation (mean and std) of the "
+                                "features");
+  const torch::Tensor zero = torch::zeros({}, x.options());
+  loss.root_path = config_.root_path_loss_weight > 0
+                       ? (root_xz_path(recon * std + mean) - root_xz_path(x * std + mean)).abs().mean()
+                       : zero;
+  loss.global_joints = config_.global_joint_loss_weight > 0
+                           ? (global_joints(recon * std + mean) - global_joints(x * std + mean)).abs().mean()
+                           : zero;
   loss.commitment = q.commitment;
   loss.perplexity = q.perplexity;
   loss.total = loss.reconstruction + config_.joint_loss_weight * loss.joints +
                config_.trajectory_loss_weight * loss.trajectory + config_.root_path_loss_weight * loss.root_path +
+               config_.global_joint_loss_weight * loss.global_joints +
                config_.commitment_beta * loss.commitment;
   return {recon, loss};
 }

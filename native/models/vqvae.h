@@ -32,6 +32,10 @@ struct VqConfig {
   // every later step of the path; this term scores the path itself (docs/RESULTS.md: fine-tuning v3 with it
   // cut the global test MPJPE without costing root-aligned accuracy).
   double root_path_loss_weight = 2.0;
+  // L1 in metres between the decoded and the real global joint positions, as features_to_joints recovers them
+  // (the tokenizer's global MPJPE). The root path misses turning on the spot, yet a heading error there swings
+  // every joint around the pelvis.
+  double global_joint_loss_weight = 0.0;
 
   int64_t frames_per_token() const { return int64_t{1} << down_sampling; }
   void validate() const;
@@ -40,12 +44,15 @@ struct VqConfig {
 };
 
 struct VqLoss {
-  torch::Tensor total, reconstruction, joints, trajectory, root_path, commitment, perplexity;
+  torch::Tensor total, reconstruction, joints, trajectory, root_path, global_joints, commitment, perplexity;
 };
 
 // Root x/z positions (B, T, 2) of raw features (B, T, 263), starting at the origin: the differentiable
 // counterpart of the root path in features_to_joints.
 torch::Tensor root_xz_path(const torch::Tensor& raw);
+// Global joint positions (B, T, 22, 3) of raw features, root starting at the origin facing +z: the
+// differentiable counterpart of features_to_joints.
+torch::Tensor global_joints(const torch::Tensor& raw);
 
 // Residual stack: blocks x + Conv1x1(ReLU(Conv_k3,dilation(ReLU(x)))), dilations growth^(depth-1) ... 1.
 class ResNet1DImpl : public torch::nn::Module {
@@ -67,8 +74,8 @@ class VqVaeImpl : public torch::nn::Module {
   torch::Tensor encode(const torch::Tensor& x);         // (B, T/4) int64 tokens
   torch::Tensor decode(const torch::Tensor& tokens);    // (B, T/4) -> (B, T, 263) normalised
   torch::Tensor decode_latent(const torch::Tensor& z);  // (B, h, T/4) -> (B, T, 263)
-  // Reconstruction and the training loss. mean/std (263,) undo the normalisation for the root-path loss and
-  // may be left undefined only when its weight is 0.
+  // Reconstruction and the training loss. mean/std (263,) undo the normalisation for the root-path and
+  // global-joint losses and may be left undefined only when both weights are 0.
   std::pair<torch::Tensor, VqLoss> forward(const torch::Tensor& x, const torch::Tensor& mean = {},
                                            const torch::Tensor& std = {});
 

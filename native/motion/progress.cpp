@@ -34,13 +34,14 @@ ProgressBar::ProgressBar(std::string label, int64_t total)
       start_(std::chrono::steady_clock::now()), last_draw_(start_ - std::chrono::seconds(1)) {}
 
 void ProgressBar::update(int64_t done, const std::string& status) {
+  last_done_ = done;
   auto now = std::chrono::steady_clock::now();
   if (now - last_draw_ < std::chrono::milliseconds(100)) return;
   last_draw_ = now;
   draw(done, status, false);
 }
 
-void ProgressBar::finish(const std::string& status) { draw(total_, status, true); }
+void ProgressBar::finish(const std::string& status) { draw(last_done_, status, true); }
 
 ProgressFn ProgressBar::callback() {
   return [this](int64_t done, int64_t total, const std::string& status) {

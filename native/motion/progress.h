@@ -25,6 +25,7 @@ class ProgressBar {
  public:
   ProgressBar(std::string label, int64_t total);
   void update(int64_t done, const std::string& status = {});
+  // Draws the last reported count: work stopped part-way shows where it stopped.
   void finish(const std::string& status = {});
   ProgressFn callback();
 
@@ -37,6 +38,7 @@ class ProgressBar {
   int64_t first_done_ = -1;  // the first report, from which speed and ETA are measured
   double first_seconds_ = 0;
   int last_percent_logged_ = -1;
+  int64_t last_done_ = 0;
 };
 
 std::string format_duration(double seconds);

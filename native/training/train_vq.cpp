@@ -25,7 +25,7 @@ namespace moddm {
 namespace {
 
 constexpr const char* kCsvHeader =
-    "step,seconds,lr,loss,reconstruction,joints,trajectory,root_path,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
+    "step,seconds,lr,loss,reconstruction,joints,trajectory,root_path,global_joints,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
     "val_root_aligned_mpjpe_mm,val_usage_pct,val_perplexity";
 
 torch::Tensor string_tensor(const std::string& s) {
@@ -118,6 +118,7 @@ VqConfig with_architecture_of(const VqConfig& trained, const VqConfig& requested
   c.joint_loss_weight = requested.joint_loss_weight;
   c.trajectory_loss_weight = requested.trajectory_loss_weight;
   c.root_path_loss_weight = requested.root_path_loss_weight;
+  c.global_joint_loss_weight = requested.global_joint_loss_weight;
   return c;
 }
 
@@ -287,9 +288,9 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   const auto elapsed = [&] {
     return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   };
-  double sum_loss = 0, sum_recon = 0, sum_joints = 0, sum_trajectory = 0, sum_path = 0, sum_commit = 0, sum_ppl = 0;
+  double sum_loss = 0, sum_recon = 0, sum_joints = 0, sum_trajectory = 0, sum_path = 0, sum_global = 0;
+  double sum_commit = 0, sum_ppl = 0;
   int64_t sum_n = 0;
-  const int64_t first_step = state.step;
 
   const auto run_validation = [&](int64_t step) {
     VqValidation v = validate_vq(model, val, o.max_val_clips);
@@ -343,6 +344,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     sum_joints += loss.joints.item<double>();
     sum_trajectory += loss.trajectory.item<double>();
     sum_path += loss.root_path.item<double>();
+    sum_global += loss.global_joints.item<double>();
     sum_commit += loss.commitment.item<double>();
     sum_ppl += loss.perplexity.item<double>();
     ++sum_n;
@@ -354,7 +356,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
       std::string row = std::to_string(step) + "," + format_double(elapsed(), 8) + "," + format_double(lr) + "," +
                         format_double(sum_loss / sum_n) + "," + format_double(sum_recon / sum_n) + "," +
                         format_double(sum_joints / sum_n) + "," + format_double(sum_trajectory / sum_n) + "," + format_double(sum_path / sum_n) + "," +
-                        format_double(sum_commit / sum_n) + "," +
+                        format_double(sum_global / sum_n) + "," + format_double(sum_commit / sum_n) + "," +
                         format_double(sum_ppl / sum_n);
       if (do_val) {
         VqValidation v = run_validation(step);
@@ -365,7 +367,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
       }
       csv << row << "\n";
       csv.flush();
-      sum_loss = sum_recon = sum_joints = sum_trajectory = sum_path = sum_commit = sum_ppl = 0;
+      sum_loss = sum_recon = sum_joints = sum_trajectory = sum_path = sum_global = sum_commit = sum_ppl = 0;
       sum_n = 0;
     }
     if ((o.checkpoint_every > 0 && step % o.checkpoint_every == 0) || last) {
@@ -376,7 +378,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     if (o.progress) {
       char status[96];
       std::snprintf(status, sizeof status, "loss %.4f ppl %.0f lr %.1e", l, loss.perplexity.item<double>(), lr);
-      if (!o.progress(step - first_step, o.iterations - first_step, status)) {
+      if (!o.progress(step, o.iterations, status)) {
         result.interrupted = true;
         break;
       }

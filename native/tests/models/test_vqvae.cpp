@@ -157,19 +157,29 @@ TEST(VqVae, TrajectoryLossIsMeanRunningRootVelocityError) {
               1e-6);
 }
 
-TEST(RootXzPath, MatchesTheRootPathOfFeaturesToJoints) {
+namespace {
+
+// The fixture's features as a walk that turns a full circle and more (the fixture barely leaves its spot), as
+// raw features (1, T, 263) in double precision, and the joints features_to_joints recovers from them.
+std::pair<torch::Tensor, Joints> turning_walk() {
   NpyArray clip = read_npy(std::string(MODDM_FIXTURES) + "/012314_new_joint_vecs.npy");
   const int64_t frames = clip.shape[0];
   Features f = Eigen::Map<const Features>(clip.data.data(), frames, kFeatureDim);
-  // The fixture barely leaves its spot; a walk that turns a full circle and more tests the rotation too.
   for (int64_t t = 0; t < frames; ++t) {
     f(t, FeatureLayout::kRootRotVel) = 0.02 + 0.01 * std::sin(0.1 * t);
     f(t, FeatureLayout::kRootLinVel) = 0.01 * std::cos(0.05 * t);
     f(t, FeatureLayout::kRootLinVel + 1) = 0.06;
   }
-  Joints joints = features_to_joints(f);
   torch::Tensor raw = torch::empty({1, frames, kFeatureDim}, torch::kFloat64);
   Eigen::Map<Features>(raw.data_ptr<double>(), frames, kFeatureDim) = f;
+  return {raw, features_to_joints(f)};
+}
+
+}  // namespace
+
+TEST(RootXzPath, MatchesTheRootPathOfFeaturesToJoints) {
+  const auto [raw, joints] = turning_walk();
+  const int64_t frames = raw.size(1);
   torch::Tensor path = root_xz_path(raw.to(torch::kFloat32));
   ASSERT_EQ(path.sizes(), (std::vector<int64_t>{1, frames, 2}));
   double max_error = 0, farthest = 0;
@@ -182,24 +192,40 @@ TEST(RootXzPath, MatchesTheRootPathOfFeaturesToJoints) {
   EXPECT_GT(farthest, 1.0);
 }
 
-TEST(VqVae, RootPathLossIsTheMeanPathErrorInMetresAndNeedsTheNormalisation) {
+TEST(GlobalJoints, MatchFeaturesToJointsOnATurningWalk) {
+  const auto [raw, expected] = turning_walk();
+  const int64_t frames = raw.size(1);
+  torch::Tensor joints = global_joints(raw.repeat({2, 1, 1}));
+  ASSERT_EQ(joints.sizes(), (std::vector<int64_t>{2, frames, kNumJoints, 3}));
+  torch::Tensor reference = torch::empty({frames, kNumJoints, 3}, torch::kFloat64);
+  Eigen::Map<Joints>(reference.data_ptr<double>(), frames, 3 * kNumJoints) = expected;
+  EXPECT_LT((joints[1] - reference).abs().max().item<double>(), 1e-9) << "metres";
+  EXPECT_GT(reference.select(2, 0).abs().max().item<double>(), 1.0) << "the walk should leave its spot";
+}
+
+TEST(VqVae, MetreLossesAreTheMeanPathAndJointErrorsAndNeedTheNormalisation) {
   VqConfig config = tiny_config();
   config.root_path_loss_weight = 2.0;
+  config.global_joint_loss_weight = 3.0;
   VqVae model = initialised_model(tiny_config());
-  VqVae with_path(config);
-  model_file::assign_module_tensors(*with_path, model_file::module_tensors(*model), "the initialised model");
-  with_path->eval();
+  VqVae weighted(config);
+  model_file::assign_module_tensors(*weighted, model_file::module_tensors(*model), "the initialised model");
+  weighted->eval();
   torch::NoGradGuard no_grad;
   torch::Tensor x = torch::randn({2, 16, kFeatureDim});
   torch::Tensor mean = torch::randn({kFeatureDim}) * 0.01, std = torch::rand({kFeatureDim}) * 0.02 + 0.01;
-  EXPECT_THROW(with_path->forward(x), std::invalid_argument);
-  auto [recon, loss] = with_path->forward(x, mean, std);
-  torch::Tensor a = root_xz_path(recon * std + mean), b = root_xz_path(x * std + mean);
-  EXPECT_NEAR(loss.root_path.item<double>(), (a - b).abs().mean().item<double>(), 1e-7);
+  EXPECT_THROW(weighted->forward(x), std::invalid_argument);
+  auto [recon, loss] = weighted->forward(x, mean, std);
+  const torch::Tensor decoded = recon * std + mean, real = x * std + mean;
+  EXPECT_NEAR(loss.root_path.item<double>(), (root_xz_path(decoded) - root_xz_path(real)).abs().mean().item<double>(),
+              1e-7);
+  EXPECT_NEAR(loss.global_joints.item<double>(),
+              (global_joints(decoded) - global_joints(real)).abs().mean().item<double>(), 1e-7);
   EXPECT_GT(loss.root_path.item<double>(), 0);
+  EXPECT_GT(loss.global_joints.item<double>(), 0);
   EXPECT_NEAR(loss.total.item<double>(),
               (loss.reconstruction + 0.5 * loss.joints + 0.3 * loss.trajectory + 2.0 * loss.root_path +
-               0.02 * loss.commitment).item<double>(),
+               3.0 * loss.global_joints + 0.02 * loss.commitment).item<double>(),
               1e-6);
 }
 
@@ -240,14 +266,18 @@ TEST(VqVae, FrozenEncoderTrainsOnlyTheDecoder) {
 TEST(VqConfig, RoundTripsAndRejectsBadValues) {
   VqConfig c = tiny_config();
   c.root_path_loss_weight = 1.5;
+  c.global_joint_loss_weight = 2.5;
   VqConfig back = VqConfig::from_json(c.to_json());
   EXPECT_EQ(back.to_json(), c.to_json());
   EXPECT_EQ(back.root_path_loss_weight, 1.5);
+  EXPECT_EQ(back.global_joint_loss_weight, 2.5);
   nlohmann::json j = c.to_json();
   j.erase("trajectory_loss_weight");
   EXPECT_EQ(VqConfig::from_json(j).trajectory_loss_weight, 0.0) << "older files were trained without the term";
   j.erase("root_path_loss_weight");
   EXPECT_EQ(VqConfig::from_json(j).root_path_loss_weight, 0.0) << "older files were trained without the term";
+  j.erase("global_joint_loss_weight");
+  EXPECT_EQ(VqConfig::from_json(j).global_joint_loss_weight, 0.0) << "older files were trained without the term";
   j["codebook_size"] = 1;
   EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("codebook_size"), std::string::npos);
   j.erase("width");

@@ -25,5 +25,15 @@ TEST(Progress, CancellingCallbackThrowsCancelled) {
   EXPECT_NO_THROW(report_progress(ProgressFn{}, 1, 2));
 }
 
+TEST(Progress, BarOfWorkStoppedPartWayEndsWhereItStopped) {
+  ProgressBar bar("train", 3000);
+  testing::internal::CaptureStderr();
+  bar.update(97);
+  bar.finish("interrupted");
+  const std::string out = testing::internal::GetCapturedStderr();
+  EXPECT_NE(out.find("97/3000"), std::string::npos) << out;
+  EXPECT_EQ(out.find("3000/3000"), std::string::npos) << out;
+}
+
 }  // namespace
 }  // namespace moddm

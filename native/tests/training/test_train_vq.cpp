@@ -67,6 +67,15 @@ TrainVqOptions tiny_options(const fs::path& data, const fs::path& model) {
   return o;
 }
 
+// Asks the run to stop, as Ctrl-C does, once it reports `step`.
+void stop_at(TrainVqOptions& o, std::atomic<bool>& stop, int64_t step) {
+  o.stop = &stop;
+  o.progress = [&stop, step](int64_t done, int64_t, const std::string&) {
+    if (done == step) stop = true;
+    return true;
+  };
+}
+
 }  // namespace
 
 TEST(MotionDataset, LoadsSplitWithCaptionsAndStats) {
@@ -207,11 +216,7 @@ TEST(TrainVq, DecoderFineTuneKeepsTheTokensAndSurvivesResume) {
   tune.config.root_path_loss_weight = 5.0;
   tune.config.width = 8;  // the architecture comes from --init-from
   std::atomic<bool> stop{false};
-  tune.stop = &stop;
-  tune.progress = [&](int64_t done, int64_t, const std::string&) {
-    if (done == 4) stop = true;
-    return true;
-  };
+  stop_at(tune, stop, 4);
   EXPECT_TRUE(train_vq(tune).interrupted);
   stop = false;
   tune.progress = nullptr;
@@ -244,11 +249,7 @@ TEST(TrainVq, ResumeContinuesExactlyAndStopSavesCheckpoint) {
   TrainVqOptions split = tiny_options(data, data / "split");
   split.iterations = 12;
   std::atomic<bool> stop{false};
-  split.stop = &stop;
-  split.progress = [&](int64_t done, int64_t, const std::string&) {
-    if (done == 5) stop = true;
-    return true;
-  };
+  stop_at(split, stop, 5);
   TrainVqResult first = train_vq(split);
   EXPECT_TRUE(first.interrupted);
   EXPECT_EQ(first.step, 5);
@@ -262,10 +263,17 @@ TEST(TrainVq, ResumeContinuesExactlyAndStopSavesCheckpoint) {
     EXPECT_EQ(best_step.item<int64_t>(), 5);
   }
   stop = false;
-  split.progress = nullptr;
+  std::vector<std::pair<int64_t, int64_t>> reports;  // a resumed run counts the steps of the whole run
+  split.progress = [&](int64_t done, int64_t total, const std::string&) {
+    reports.emplace_back(done, total);
+    return true;
+  };
   split.resume = true;
   TrainVqResult second = train_vq(split);
   EXPECT_EQ(second.step, 12);
+  ASSERT_FALSE(reports.empty());
+  EXPECT_EQ(reports.front(), std::make_pair(int64_t{6}, int64_t{12}));
+  EXPECT_EQ(reports.back(), std::make_pair(int64_t{12}, int64_t{12}));
 
   torch::serialize::InputArchive aa, ba, am, bm;
   aa.load_from((data / "straight" / kVqCheckpoint).string());
