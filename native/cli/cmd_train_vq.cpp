@@ -9,7 +9,7 @@ namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume", "freeze-encoder"});
-  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "width", "code-dim", "codes",
+  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width", "code-dim", "codes",
                    "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed", "threads", "resume", "val-every", "checkpoint-every",
                    "log-every", "val-clips"});
   moddm::TrainVqOptions o;
@@ -19,6 +19,7 @@ int run(const std::vector<std::string>& argv) {
   o.batch = args.get_int("batch", static_cast<int>(o.batch));
   o.window = args.get_int("window", static_cast<int>(o.window));
   o.short_window = args.get_int("short-window", static_cast<int>(o.short_window));
+  o.clip_start_fraction = args.get_double("clip-starts", o.clip_start_fraction);
   o.config.width = args.get_int("width", static_cast<int>(o.config.width));
   o.config.code_dim = args.get_int("code-dim", static_cast<int>(o.config.code_dim));
   o.config.codebook_size = args.get_int("codes", static_cast<int>(o.config.codebook_size));

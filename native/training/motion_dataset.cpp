@@ -162,9 +162,12 @@ Features MotionDataset::clip_features(size_t i) const {
   return Eigen::Map<const Features>(t.data_ptr<double>(), t.size(0), kFeatureDim);
 }
 
-WindowSampler::WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed, int64_t short_window)
-    : dataset_(dataset), rng_(seed) {
+WindowSampler::WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed, int64_t short_window,
+                             double clip_start_fraction)
+    : dataset_(dataset), clip_start_fraction_(clip_start_fraction), rng_(seed) {
   if (window <= 0) throw std::invalid_argument("window length must be positive");
+  if (!(clip_start_fraction >= 0 && clip_start_fraction <= 1))
+    throw std::invalid_argument("the share of windows at clip starts must lie in [0, 1]");
   if (short_window < 0 || short_window > window)
     throw std::invalid_argument("the short window must lie between 0 and the window (" + std::to_string(window) +
                                 ")");
@@ -199,6 +202,9 @@ torch::Tensor WindowSampler::draw(const Pool& pool, int64_t batch) {
     int64_t r = pick(rng_);
     size_t k = std::upper_bound(pool.cumulative.begin(), pool.cumulative.end(), r) - pool.cumulative.begin();
     int64_t start = r - (k == 0 ? 0 : pool.cumulative[k - 1]);
+    // Drawn only when asked for, so that runs without clip starts keep their random stream.
+    if (clip_start_fraction_ > 0 && std::uniform_real_distribution<double>(0.0, 1.0)(rng_) < clip_start_fraction_)
+      start = 0;
     windows.push_back(dataset_.clip_tensor(pool.clips[k]).narrow(0, start, pool.window));
   }
   return dataset_.normalise(torch::stack(windows));

@@ -79,10 +79,14 @@ std::vector<Caption> read_captions(const std::string& path);
 // equal to their share of the frames is drawn from them alone, as `short_window`-row windows (one length per
 // batch). Training only on short windows does not do instead: a convolutional tokenizer trained on 40-row
 // windows reconstructs whole clips three times worse.
+// A share `clip_start_fraction` of the windows starts at its clip's first row instead: HumanML3D's frame 0
+// carries the heading offset between its unsmoothed facing and the smoothed root rotation as a one-row yaw-rate
+// spike, which sets the heading of the whole clip, yet uniform starts almost never show it.
 class WindowSampler {
  public:
   // short_window 0: clips shorter than the window are skipped.
-  WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed, int64_t short_window = 0);
+  WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed, int64_t short_window = 0,
+                double clip_start_fraction = 0);
   // (batch, window or short_window, 263) normalised float32.
   torch::Tensor sample(int64_t batch);
   int64_t eligible_clips() const { return static_cast<int64_t>(long_.clips.size()); }
@@ -107,7 +111,7 @@ class WindowSampler {
 
   const MotionDataset& dataset_;
   Pool long_, short_;
-  double skipped_frame_fraction_ = 0, short_batch_fraction_ = 0;
+  double skipped_frame_fraction_ = 0, short_batch_fraction_ = 0, clip_start_fraction_ = 0;
   std::mt19937_64 rng_;
 };
 

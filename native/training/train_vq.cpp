@@ -246,7 +246,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   torch::optim::AdamW optimizer(trained, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
   // A short window as long as the window leaves no clip for short batches.
   const int64_t short_window = std::min(o.short_window, o.window);
-  WindowSampler sampler(train, o.window, o.seed, short_window);
+  WindowSampler sampler(train, o.window, o.seed, short_window, o.clip_start_fraction);
   {
     std::ostringstream line;
     line << std::fixed << std::setprecision(1) << "  windows: " << sampler.eligible_clips() << " clips of >= "
@@ -276,6 +276,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
                             {"batch", o.batch},
                             {"window", o.window},
                             {"short_window", short_window},
+                            {"clip_start_fraction", o.clip_start_fraction},
                             {"lr", o.lr},
                             {"seed", o.seed},
                             {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},

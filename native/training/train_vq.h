@@ -24,6 +24,8 @@ struct TrainVqOptions {
   // Clips shorter than the window (in Bandai-Namco most fast runs and dashes) train in their own batches of
   // this many rows (at most the window); 0 skips them. The default is the shortest clip `moddm prepare` keeps.
   int64_t short_window = kMinFrames;
+  // Share of the windows that start at a clip's first frame (WindowSampler): every clip is encoded from there.
+  double clip_start_fraction = 0.25;
   double lr = 2e-4;
   int64_t warmup = 500;         // linear warm-up steps, then cosine decay to lr * final_lr_fraction
   double final_lr_fraction = 0.05;

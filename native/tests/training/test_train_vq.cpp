@@ -176,6 +176,33 @@ TEST(WindowSampler, ClipsShorterThanTheWindowTrainInTheirOwnShortBatches) {
   fs::remove_all(dir);
 }
 
+TEST(WindowSampler, StartsTheAskedShareOfWindowsAtAClipsFirstFrame) {
+  fs::path dir = make_tiny_dataset("clip_starts");
+  MotionDataset ds = MotionDataset::load(dir.string(), "train");
+  std::vector<torch::Tensor> firsts;
+  for (size_t i = 0; i < ds.size(); ++i)
+    if (ds.clip(i).length >= 100) firsts.push_back(ds.normalise(ds.clip_tensor(i)).narrow(0, 0, 100));
+  const auto clip_start_share = [&](double fraction) {
+    WindowSampler sampler(ds, 100, 7, 0, fraction);
+    int at_start = 0, windows = 0;
+    for (int i = 0; i < 500; ++i) {
+      const torch::Tensor x = sampler.sample(4);
+      for (int64_t b = 0; b < x.size(0); ++b, ++windows)
+        for (const auto& first : firsts)
+          if (torch::equal(x[b], first)) {
+            ++at_start;
+            break;
+          }
+    }
+    return static_cast<double>(at_start) / windows;
+  };
+  const double uniform = clip_start_share(0.0);
+  EXPECT_LT(uniform, 0.1);
+  EXPECT_NEAR(clip_start_share(0.25), 0.25 + 0.75 * uniform, 0.04);
+  EXPECT_THROW(WindowSampler(ds, 100, 7, 0, 1.5), std::invalid_argument);
+  fs::remove_all(dir);
+}
+
 TEST(TrainVq, ShortRunLowersReconstructionLossAndSavesModel) {
   fs::path data = make_tiny_dataset("train"), model = data / "model";
   TrainVqOptions o = tiny_options(data, model);
