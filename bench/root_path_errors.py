@@ -6,7 +6,8 @@ usage: root_path_errors.py --model MODEL_DIR --data DATA_DIR [--split test] [--e
 Each clip is encoded and decoded; the decoded root channels are then swapped one at a time for the real ones,
 and the global MPJPE (metres -> mm, joints from the features as features_to_joints recovers them) is measured
 again. It also fits how much of the real turning the decoder keeps (decoded / real total heading change per
-clip, least squares: 1 keeps it all).
+clip, least squares: 1 keeps it all), and how much of the heading offset that HumanML3D puts into frame 0's yaw rate
+(the unsmoothed facing against the smoothed root rotation) it keeps over the first token.
 """
 import argparse
 import os
@@ -42,6 +43,7 @@ def main():
     names = open(os.path.join(args.data, f"{args.split}.txt")).read().split()[:: args.every]
     errors = {name: [] for name in swaps}
     real_turn, decoded_turn = [], []
+    real_start, decoded_start = [], []
     for name in names:
         real = np.load(os.path.join(args.data, "new_joint_vecs", name + ".npy")).astype(np.float32)
         real = real[: len(real) // frames_per_token * frames_per_token]
@@ -53,14 +55,18 @@ def main():
             errors[label].append(global_mpjpe_mm(real, mixed))
         real_turn.append(2 * real[:, yaw].sum())  # the feature is half the heading's rate
         decoded_turn.append(2 * decoded[:, yaw].sum())
+        real_start.append(2 * real[:frames_per_token, yaw].sum())
+        decoded_start.append(2 * decoded[:frames_per_token, yaw].sum())
 
     print(f"{args.model} on {len(names)} {args.split} clips: global MPJPE (mm, mean over clips)")
     for label, values in errors.items():
         print(f"  {label:40s} {np.mean(values):7.1f}")
-    r, d = np.array(real_turn), np.array(decoded_turn)
-    print(f"turning kept (decoded / real heading change per clip): {float((r * d).sum() / (r * r).sum()):.3f}; "
-          f"mean |heading error| at the clip's end {np.degrees(np.abs(d - r)).mean():.1f} deg "
-          f"(mean |turn| {np.degrees(np.abs(r)).mean():.1f} deg)")
+    for what, real_angle, decoded_angle in (("turning kept (decoded / real heading change per clip)", real_turn, decoded_turn),
+                                            (f"heading offset kept over the first {frames_per_token} frames", real_start,
+                                             decoded_start)):
+        r, d = np.array(real_angle), np.array(decoded_angle)
+        print(f"{what}: {float((r * d).sum() / (r * r).sum()):.3f}; mean |error| {np.degrees(np.abs(d - r)).mean():.1f} "
+              f"deg (mean |real| {np.degrees(np.abs(r)).mean():.1f} deg)")
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ struct VqConfig {
   // L1 in metres between the decoded and the real global joint positions, as features_to_joints recovers them
   // (the tokenizer's global MPJPE). The root path misses turning on the spot, yet a heading error there swings
   // every joint around the pelvis.
-  double global_joint_loss_weight = 0.0;
+  double global_joint_loss_weight = 4.0;
 
   int64_t frames_per_token() const { return int64_t{1} << down_sampling; }
   void validate() const;

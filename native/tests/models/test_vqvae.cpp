@@ -19,7 +19,9 @@ VqConfig tiny_config() {
   c.width = 16;
   c.code_dim = 8;
   c.codebook_size = 16;
-  c.root_path_loss_weight = 0;  // its own tests give the normalisation it needs
+  // The metre losses' own tests give the normalisation they need.
+  c.root_path_loss_weight = 0;
+  c.global_joint_loss_weight = 0;
   return c;
 }
 
