@@ -61,12 +61,12 @@ def main():
     print(f"{args.model} on {len(names)} {args.split} clips: global MPJPE (mm, mean over clips)")
     for label, values in errors.items():
         print(f"  {label:40s} {np.mean(values):7.1f}")
-    for what, real_angle, decoded_angle in (("turning kept (decoded / real heading change per clip)", real_turn, decoded_turn),
-                                            (f"heading offset kept over the first {frames_per_token} frames", real_start,
-                                             decoded_start)):
+    angles = {"turning kept (decoded / real heading change per clip)": (real_turn, decoded_turn),
+              f"heading offset kept over the first {frames_per_token} frames": (real_start, decoded_start)}
+    for what, (real_angle, decoded_angle) in angles.items():
         r, d = np.array(real_angle), np.array(decoded_angle)
-        print(f"{what}: {float((r * d).sum() / (r * r).sum()):.3f}; mean |error| {np.degrees(np.abs(d - r)).mean():.1f} "
-              f"deg (mean |real| {np.degrees(np.abs(r)).mean():.1f} deg)")
+        print(f"{what}: {float((r * d).sum() / (r * r).sum()):.3f}; "
+              f"mean |error| {np.degrees(np.abs(d - r)).mean():.1f} deg (mean |real| {np.degrees(np.abs(r)).mean():.1f} deg)")
 
 
 if __name__ == "__main__":

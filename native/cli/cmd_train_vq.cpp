@@ -9,8 +9,9 @@ namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume", "freeze-encoder"});
-  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width", "code-dim", "codes",
-                   "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed", "threads", "resume", "val-every", "checkpoint-every",
+  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width",
+                   "code-dim", "codes", "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss",
+                   "init-from", "freeze-encoder", "seed", "threads", "resume", "val-every", "checkpoint-every",
                    "log-every", "val-clips"});
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");

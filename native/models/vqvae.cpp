@@ -213,12 +213,15 @@ std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x, cons
     throw std::invalid_argument("the root-path and global-joint losses need the normalisation (mean and std) of the "
                                 "features");
   const torch::Tensor zero = torch::zeros({}, x.options());
-  loss.root_path = config_.root_path_loss_weight > 0
-                       ? (root_xz_path(recon * std + mean) - root_xz_path(x * std + mean)).abs().mean()
-                       : zero;
-  loss.global_joints = config_.global_joint_loss_weight > 0
-                           ? (global_joints(recon * std + mean) - global_joints(x * std + mean)).abs().mean()
-                           : zero;
+  torch::Tensor decoded, real;
+  if (config_.root_path_loss_weight > 0 || config_.global_joint_loss_weight > 0) {
+    decoded = recon * std + mean;
+    real = x * std + mean;
+  }
+  loss.root_path =
+      config_.root_path_loss_weight > 0 ? (root_xz_path(decoded) - root_xz_path(real)).abs().mean() : zero;
+  loss.global_joints =
+      config_.global_joint_loss_weight > 0 ? (global_joints(decoded) - global_joints(real)).abs().mean() : zero;
   loss.commitment = q.commitment;
   loss.perplexity = q.perplexity;
   loss.total = loss.reconstruction + config_.joint_loss_weight * loss.joints +
