@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Where a tokenizer's global MPJPE comes from: the root path it decodes, taken apart channel by channel.
 
-usage: root_path_errors.py --model MODEL_DIR --data DATA_DIR [--split test] [--every 1]
+usage: root_path_errors.py --model MODEL_DIR --data DATA_DIR [--split test] [--every 1] [--search N]
 
 Each clip is encoded and decoded; the decoded root channels are then swapped one at a time for the real ones,
 and the global MPJPE (metres -> mm, joints from the features as features_to_joints recovers them) is measured
@@ -30,6 +30,7 @@ def main():
     ap.add_argument("--data", required=True)
     ap.add_argument("--split", default="test")
     ap.add_argument("--every", type=int, default=1, help="measure every N-th clip of the split")
+    ap.add_argument("--search", type=int, help="candidate codes per token (1: nearest code; default: the tokenizer's)")
     args = ap.parse_args()
     layout = _moddm.FEATURE_LAYOUT
     yaw = layout["root_rot_vel"][0]
@@ -47,7 +48,8 @@ def main():
     for name in names:
         real = np.load(os.path.join(args.data, "new_joint_vecs", name + ".npy")).astype(np.float32)
         real = real[: len(real) // frames_per_token * frames_per_token]
-        decoded = tokenizer.decode(tokenizer.encode(real))
+        tokens = tokenizer.encode(real) if args.search is None else tokenizer.encode(real, search=args.search)
+        decoded = tokenizer.decode(tokens)
         for label, channels in swaps.items():
             mixed = decoded.copy()
             for c in channels:

@@ -54,6 +54,24 @@ def test_encode_decode_shapes_and_config(moddm_native, model_dir, fixture_path):
     assert np.array_equal(vq.encode(features.astype(np.float64)), tokens)
 
 
+def test_searched_encoding_decodes_closer_than_nearest_codes(moddm_native, model_dir, fixture_path):
+    vq = moddm_native.VqVae(model_dir)
+    features = np.load(fixture_path("012314_new_joint_vecs.npy"))[:168]
+    real = moddm_native.features_to_joints(features)
+
+    def global_error(tokens):
+        return np.linalg.norm(moddm_native.features_to_joints(vq.decode(tokens)) - real, axis=-1).mean()
+
+    nearest = vq.encode(features, search=1)
+    searched = vq.encode(features, search=4, lookahead=len(nearest))
+    assert searched.shape == nearest.shape and not np.array_equal(searched, nearest)
+    assert global_error(searched) < global_error(nearest)
+    with pytest.raises(ValueError, match="at least 1 candidate"):
+        vq.encode(features, search=0)
+    with pytest.raises(ValueError, match="lookahead"):
+        vq.encode(features, lookahead=-1)
+
+
 def test_bad_input_raises(moddm_native, model_dir):
     vq = moddm_native.VqVae(model_dir)
     with pytest.raises(ValueError):

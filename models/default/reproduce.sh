@@ -11,13 +11,17 @@ mkdir -p "$work"
 "$moddm" prepare "$work/bandai-namco-motion" "$work/data"
 # OpenBLAS's own threads fight ATen's on two cores; the library also sets this itself.
 export OPENBLAS_NUM_THREADS=1
-# v3's tokenizer predates the metre losses and the clip-start windows that `train vq` now uses by default.
+# v3's tokenizer predates the metre losses, the clip-start windows and the token search (its validation, which
+# picks the saved step, used nearest codes) that `train vq` now uses by default.
 "$moddm" train vq --data "$work/data" --model "$work/run" --iterations 8000 --lr 3e-4 --warmup 300 \
-  --root-path-loss 0 --global-joint-loss 0 --clip-starts 0 --val-clips 120 --seed 1 --threads 2
+  --root-path-loss 0 --global-joint-loss 0 --clip-starts 0 --search 1 --val-clips 120 --seed 1 --threads 2
 "$moddm" tokens export --model "$work/run" --out "$work/ship" --half --data "$work/data"
-# One thread: on two cores it ran faster (1.0 it/s) than two threads (0.7 it/s).
-"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 3000 --seed 1234 --threads 1
+# One thread: on two cores it ran faster (1.0 it/s) than two threads (0.7 it/s). v3's diffusion model learnt
+# nearest-code tokens (--search 1), from before the token search that encoding now uses by default.
+"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 3000 --seed 1234 --threads 1 \
+  --search 1
 # Then resumed on a 6,000-step schedule: the learning rate rises to the schedule's midpoint and decays again.
-"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 6000 --seed 1234 --threads 1 --resume
+"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 6000 --seed 1234 --threads 1 \
+  --search 1 --resume
 # Guidance 2 won the `moddm eval` sweep (docs/RESULTS.md).
 "$moddm" model export --model "$work/ship" --out "$repo/models/default" --half --guidance 2

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "cli/command.h"
+#include "cli/token_search_flags.h"
 #include "models/torch_runtime.h"
 #include "models/vqvae.h"
 #include "motion/feature_codec.h"
@@ -55,15 +56,17 @@ std::vector<int64_t> read_tokens(const std::string& path) {
 
 int encode(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv);
-  args.allow_only({"model", "threads"});
+  args.allow_only(moddm::cli::with_token_search_flags({"model", "threads"}));
   if (args.positional().size() != 2)
-    throw std::invalid_argument("usage: moddm tokens encode --model DIR in.npy out.txt|out.json");
+    throw std::invalid_argument(
+        "usage: moddm tokens encode --model DIR in.npy out.txt|out.json [--search N] [--lookahead L] [--passes P]");
+  const moddm::TokenSearch search = moddm::cli::token_search_flags(args);
   moddm::configure_torch_threads(args.get_int("threads", 2));
   auto tokenizer = moddm::MotionTokenizer::load(args.require("model"));
   const std::string& in = args.positional()[0];
   const std::string& out = args.positional()[1];
   moddm::Features features = moddm::features_from_npy(moddm::read_npy(in));
-  std::vector<int64_t> tokens = tokenizer.encode(features);
+  std::vector<int64_t> tokens = tokenizer.encode(features, search);
   std::ofstream o(out);
   if (!o) throw std::runtime_error("cannot write " + out);
   if (ends_with(out, ".json")) {
@@ -131,14 +134,21 @@ int export_model(const std::vector<std::string>& argv) {
 // Reconstruction figures of a tokenizer on one split of a prepared dataset (the test split by default).
 int evaluate(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv);
-  args.allow_only({"model", "data", "split", "threads"});
+  args.allow_only(moddm::cli::with_token_search_flags({"model", "data", "split", "max-clips", "threads"}));
   moddm::configure_torch_threads(args.get_int("threads", 2));
   auto tokenizer = moddm::MotionTokenizer::load(args.require("model"));
   moddm::MotionDatasetOptions options;
   options.captions = false;
   const std::string split = args.get("split", "test");
   auto data = moddm::MotionDataset::load(args.require("data"), split, options);
-  const auto v = moddm::validate_vq(tokenizer.model(), data);
+  const moddm::TokenSearch search = moddm::cli::token_search_flags(args);
+  const auto v = moddm::validate_vq(tokenizer.model(), data, args.get_int("max-clips", 0), search);
+  std::printf("encoding: %s\n",
+              search.candidates == 1
+                  ? "nearest code"
+                  : ("search of " + std::to_string(search.candidates) + " codes per token, lookahead " +
+                     std::to_string(search.lookahead) + " tokens, " + std::to_string(search.passes) + " pass(es)")
+                        .c_str());
   std::printf("%s split: %lld clips, %lld frames\nreconstruction %.4f\nMPJPE %.1f mm (global positions)\n"
               "MPJPE %.1f mm (root-aligned per frame)\ncodebook usage %.1f %%\nperplexity %.1f\n",
               split.c_str(), static_cast<long long>(v.clips), static_cast<long long>(v.frames), v.reconstruction,
@@ -148,7 +158,7 @@ int evaluate(const std::vector<std::string>& argv) {
 
 moddm::cli::RegisterCommand reg_evaluate("tokens evaluate",
                                          "reconstruction MPJPE and codebook usage on a split: --model M --data D "
-                                         "[--split test]",
+                                         "[--split test] [--max-clips N] [--search N] [--lookahead L] [--passes P]",
                                          evaluate);
 moddm::cli::RegisterCommand reg_encode("tokens encode", "motion features (.npy) -> tokens (.txt/.json)", encode);
 moddm::cli::RegisterCommand reg_decode("tokens decode", "tokens -> features (.npy) [--joints joints.npy]", decode);

@@ -3,16 +3,17 @@
 #include <cstdio>
 
 #include "cli/command.h"
+#include "cli/token_search_flags.h"
 #include "training/train_vq.h"
 
 namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume", "freeze-encoder"});
-  args.allow_only({"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width",
-                   "code-dim", "codes", "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss",
-                   "init-from", "freeze-encoder", "seed", "threads", "resume", "val-every", "checkpoint-every",
-                   "log-every", "val-clips"});
+  args.allow_only(moddm::cli::with_token_search_flags(
+      {"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width", "code-dim", "codes",
+       "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed",
+       "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips"}));
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -38,6 +39,7 @@ int run(const std::vector<std::string>& argv) {
   o.checkpoint_every = args.get_int("checkpoint-every", static_cast<int>(o.checkpoint_every));
   o.log_every = args.get_int("log-every", static_cast<int>(o.log_every));
   o.max_val_clips = args.get_int("val-clips", 0);
+  o.val_search = moddm::cli::token_search_flags(args);
   o.config.validate();
   if (o.batch <= 0 || o.window <= 0 || o.iterations <= 0 || o.lr <= 0)
     throw std::invalid_argument("--iterations, --batch, --window and --lr must be positive");

@@ -11,10 +11,18 @@ QuantizerImpl::QuantizerImpl(int64_t codebook_size, int64_t code_dim, double dec
   initialised_ = register_buffer("initialised", torch::zeros({1}));
 }
 
-torch::Tensor QuantizerImpl::nearest(const torch::Tensor& flat) const {
-  // ||x - c||^2 = ||x||^2 - 2 x.c + ||c||^2; ||x||^2 does not change the argmin.
-  torch::Tensor d = codebook_.pow(2).sum(1).unsqueeze(0) - 2 * torch::matmul(flat, codebook_.t());
-  return d.argmin(1);
+torch::Tensor QuantizerImpl::squared_distances(const torch::Tensor& flat) const {
+  // ||x - c||^2 = ||x||^2 - 2 x.c + ||c||^2; ||x||^2 does not change the order.
+  return codebook_.pow(2).sum(1).unsqueeze(0) - 2 * torch::matmul(flat, codebook_.t());
+}
+
+torch::Tensor QuantizerImpl::nearest(const torch::Tensor& flat) const { return squared_distances(flat).argmin(1); }
+
+torch::Tensor QuantizerImpl::nearest_k(const torch::Tensor& flat, int64_t k) const {
+  if (k < 1 || k > codebook_size_)
+    throw std::invalid_argument("the number of nearest codes must be in [1, " + std::to_string(codebook_size_) +
+                                "], got " + std::to_string(k));
+  return std::get<1>(squared_distances(flat).topk(k, 1, /*largest=*/false, /*sorted=*/true));
 }
 
 torch::Tensor QuantizerImpl::lookup(const torch::Tensor& indices) const {

@@ -20,6 +20,8 @@ class QuantizerImpl : public torch::nn::Module {
   QuantizerOutput forward(const torch::Tensor& x);
   // Nearest code of each row of flat (N, h): (N,) int64.
   torch::Tensor nearest(const torch::Tensor& flat) const;
+  // The k nearest codes of each row of flat (N, h), nearest first: (N, k) int64.
+  torch::Tensor nearest_k(const torch::Tensor& flat, int64_t k) const;
   // (B, T) indices -> (B, h, T) code vectors.
   torch::Tensor lookup(const torch::Tensor& indices) const;
   // One EMA step on flat (N, h) inputs with their assigned codes; exposed for tests.
@@ -37,6 +39,7 @@ class QuantizerImpl : public torch::nn::Module {
  private:
   int64_t codebook_size_, code_dim_;
   double decay_;
+  torch::Tensor squared_distances(const torch::Tensor& flat) const;  // (N, K), up to a per-row constant
   torch::Tensor codebook_, ema_count_, ema_sum_, initialised_;
 };
 TORCH_MODULE(Quantizer);

@@ -150,6 +150,43 @@ torch::Tensor VqVaeImpl::decode(const torch::Tensor& tokens) {
   return decode_latent(quantizer_->lookup(tokens));
 }
 
+void TokenSearch::validate() const {
+  if (candidates < 1) throw std::invalid_argument("the token search needs at least 1 candidate code per token");
+  if (lookahead < 0) throw std::invalid_argument("the token search lookahead must be 0 or more tokens");
+  if (passes < 1) throw std::invalid_argument("the token search needs at least 1 pass");
+}
+
+nlohmann::json TokenSearch::to_json() const {
+  return {{"candidates", candidates}, {"lookahead", lookahead}, {"passes", passes}};
+}
+
+torch::Tensor VqVaeImpl::encode(const torch::Tensor& x, const torch::Tensor& mean, const torch::Tensor& std,
+                                const TokenSearch& search) {
+  search.validate();
+  if (search.candidates == 1) return encode(x);
+  torch::NoGradGuard no_grad;
+  torch::Tensor z = encode_latent(x);
+  const int64_t batch = z.size(0), n = z.size(2), f = config_.frames_per_token();
+  const int64_t c = std::min(search.candidates, config_.codebook_size);
+  torch::Tensor candidates =
+      quantizer_->nearest_k(z.permute({0, 2, 1}).reshape({batch * n, config_.code_dim}), c).view({batch, n, c});
+  torch::Tensor tokens = candidates.select(2, 0).clone();
+  for (int64_t b = 0; b < batch; ++b) {
+    torch::Tensor real = global_joints(x.narrow(0, b, 1) * std + mean);
+    torch::Tensor row = tokens[b];
+    for (int64_t step = 0; step < search.passes * n; ++step) {
+      const int64_t i = step % n;
+      const int64_t end = std::min(n, i + 1 + search.lookahead);
+      torch::Tensor trial = row.narrow(0, 0, end).unsqueeze(0).repeat({c, 1});
+      trial.select(1, i).copy_(candidates[b][i]);
+      torch::Tensor decoded = global_joints(decode(trial) * std + mean);
+      torch::Tensor error = (decoded - real.narrow(1, 0, end * f)).norm(2, -1).mean({1, 2});
+      row[i] = candidates[b][i][error.argmin()];
+    }
+  }
+  return tokens;
+}
+
 void VqVaeImpl::freeze_encoder() {
   encoder_frozen_ = true;
   for (auto& p : encoder_->parameters()) p.set_requires_grad(false);
@@ -280,9 +317,9 @@ MotionTokenizer MotionTokenizer::load(const std::string& model_dir) {
   return MotionTokenizer(config, model, mean, std, m);
 }
 
-torch::Tensor MotionTokenizer::encode_batch(const torch::Tensor& raw) const {
+torch::Tensor MotionTokenizer::encode_batch(const torch::Tensor& raw, const TokenSearch& search) const {
   torch::NoGradGuard no_grad;
-  return model_->encode((raw.to(torch::kFloat32) - mean_) / std_);
+  return model_->encode((raw.to(torch::kFloat32) - mean_) / std_, mean_, std_, search);
 }
 
 torch::Tensor MotionTokenizer::decode_batch(const torch::Tensor& tokens) const {
@@ -290,7 +327,7 @@ torch::Tensor MotionTokenizer::decode_batch(const torch::Tensor& tokens) const {
   return model_->decode(tokens.to(torch::kLong)) * std_ + mean_;
 }
 
-std::vector<int64_t> MotionTokenizer::encode(const Features& raw) const {
+std::vector<int64_t> MotionTokenizer::encode(const Features& raw, const TokenSearch& search) const {
   const int64_t f = config_.frames_per_token();
   if (raw.cols() != config_.input_dim)
     throw std::invalid_argument("features must have " + std::to_string(config_.input_dim) + " columns, got " +
@@ -302,7 +339,7 @@ std::vector<int64_t> MotionTokenizer::encode(const Features& raw) const {
   Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> m = raw.topRows(rows).cast<float>();
   torch::Tensor t = torch::from_blob(m.data(), {1, rows, raw.cols()}, torch::kFloat32);
   if (!torch::isfinite(t).all().item<bool>()) throw std::invalid_argument("features contain NaN or Inf");
-  torch::Tensor tokens = encode_batch(t).contiguous();
+  torch::Tensor tokens = encode_batch(t, search).contiguous();
   return std::vector<int64_t>(tokens.data_ptr<int64_t>(), tokens.data_ptr<int64_t>() + tokens.numel());
 }
 

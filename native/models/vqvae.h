@@ -54,6 +54,21 @@ torch::Tensor root_xz_path(const torch::Tensor& raw);
 // differentiable counterpart of features_to_joints.
 torch::Tensor global_joints(const torch::Tensor& raw);
 
+// Analysis-by-synthesis encoding, as CELP speech coders search their codebooks. Each nearest-code token carries
+// a small yaw-rate and velocity error, and the root path integrates it into drift that every later frame
+// inherits. Token by token from the first, this tries the `candidates` nearest codes and keeps the one whose
+// decoded motion, up to `lookahead` tokens further on, is closest to the input in global joint positions, so a
+// token can win back the drift of the ones before it. candidates = 1 is plain nearest-code encoding.
+// The defaults are the tokenizer's encoding (docs/RESULTS.md, "Analysis-by-synthesis encoding").
+struct TokenSearch {
+  int64_t candidates = 16;
+  int64_t lookahead = 8;
+  int64_t passes = 1;  // later passes choose again, now seeing the searched tokens ahead
+  void validate() const;
+  nlohmann::json to_json() const;
+  static TokenSearch nearest() { return {1, 0, 1}; }
+};
+
 // Residual stack: blocks x + Conv1x1(ReLU(Conv_k3,dilation(ReLU(x)))), dilations growth^(depth-1) ... 1.
 class ResNet1DImpl : public torch::nn::Module {
  public:
@@ -72,6 +87,9 @@ class VqVaeImpl : public torch::nn::Module {
   // x: (B, T, 263) normalised, T a multiple of frames_per_token().
   torch::Tensor encode_latent(const torch::Tensor& x);  // (B, h, T/4) pre-quantisation
   torch::Tensor encode(const torch::Tensor& x);         // (B, T/4) int64 tokens
+  // encode() with a TokenSearch; mean/std (263,) undo the normalisation of x.
+  torch::Tensor encode(const torch::Tensor& x, const torch::Tensor& mean, const torch::Tensor& std,
+                       const TokenSearch& search);
   torch::Tensor decode(const torch::Tensor& tokens);    // (B, T/4) -> (B, T, 263) normalised
   torch::Tensor decode_latent(const torch::Tensor& z);  // (B, h, T/4) -> (B, T, 263)
   // Reconstruction and the training loss. mean/std (263,) undo the normalisation for the root-path and
@@ -80,8 +98,8 @@ class VqVaeImpl : public torch::nn::Module {
                                            const torch::Tensor& std = {});
 
   // Keeps the encoder and the codebook as they are (no gradients, no EMA updates, no code resets), so that
-  // training changes only the decoder and every token sequence keeps meaning the same motion: a fine-tuned
-  // decoder then serves a diffusion model trained on the old tokens.
+  // training changes only the decoder, nearest-code encoding gives the same tokens, and every token sequence
+  // keeps meaning the same motion: a fine-tuned decoder then serves a diffusion model trained on the old tokens.
   void freeze_encoder();
   bool encoder_frozen() const { return encoder_frozen_; }
   void train(bool on = true) override;
@@ -115,11 +133,11 @@ class MotionTokenizer {
   static MotionTokenizer load(const std::string& model_dir);
 
   // raw: (T, 263); T is cropped to a multiple of 4 (at least 4 rows needed). Returns T/4 tokens.
-  std::vector<int64_t> encode(const Features& raw) const;
+  std::vector<int64_t> encode(const Features& raw, const TokenSearch& search = {}) const;
   // tokens -> (4n, 263) raw features.
   Features decode(const std::vector<int64_t>& tokens) const;
   // Batched: raw (B, T, 263) float32 -> (B, T/4) int64; tokens (B, n) -> (B, 4n, 263) raw float32.
-  torch::Tensor encode_batch(const torch::Tensor& raw) const;
+  torch::Tensor encode_batch(const torch::Tensor& raw, const TokenSearch& search = {}) const;
   torch::Tensor decode_batch(const torch::Tensor& tokens) const;
 
   int codebook_size() const { return static_cast<int>(config_.codebook_size); }

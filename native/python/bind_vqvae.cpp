@@ -35,7 +35,8 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
            py::arg("model_dir"))
       .def(
           "encode",
-          [](const moddm::MotionTokenizer& t, FloatArray features) {
+          [](const moddm::MotionTokenizer& t, FloatArray features, int64_t search, int64_t lookahead,
+             int64_t passes) {
             if (features.ndim() != 2 || features.shape(1) != t.config().input_dim)
               throw std::invalid_argument("features must be (N, " + std::to_string(t.config().input_dim) + ")");
             torch::Tensor raw = torch::from_blob(const_cast<float*>(features.data()),
@@ -46,13 +47,17 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
             torch::Tensor tokens;
             {
               py::gil_scoped_release release;
-              tokens = t.encode_batch(raw.narrow(1, 0, rows)).squeeze(0).contiguous();
+              tokens = t.encode_batch(raw.narrow(1, 0, rows), {search, lookahead, passes}).squeeze(0).contiguous();
             }
             TokenArray out(tokens.size(0));
             std::memcpy(out.mutable_data(), tokens.data_ptr<int64_t>(), tokens.numel() * sizeof(int64_t));
             return out;
           },
-          py::arg("features"), "(N, 263) raw features -> (N // 4,) int64 tokens (N cropped to a multiple of 4)")
+          py::arg("features"), py::arg("search") = moddm::TokenSearch{}.candidates,
+          py::arg("lookahead") = moddm::TokenSearch{}.lookahead, py::arg("passes") = moddm::TokenSearch{}.passes,
+          "(N, 263) raw features -> (N // 4,) int64 tokens (N cropped to a multiple of 4). search: candidate codes "
+          "tried per token against the decoded global joints (1: nearest code); lookahead: tokens decoded ahead; "
+          "passes: rounds over the clip")
       .def(
           "decode",
           [](const moddm::MotionTokenizer& t, TokenArray tokens) {

@@ -36,8 +36,8 @@ std::string format_double(double v, int precision = 6) {
   return buf;
 }
 
-std::string cache_key(const MotionTokenizer& tokenizer) {
-  return std::to_string(std::hash<std::string>{}(tokenizer.manifest().dump()));
+std::string cache_key(const MotionTokenizer& tokenizer, const TokenSearch& search) {
+  return std::to_string(std::hash<std::string>{}(tokenizer.manifest().dump() + search.to_json().dump()));
 }
 
 struct Checkpoint {
@@ -130,8 +130,9 @@ std::vector<std::string> caption_texts(const std::vector<TokenClip>& clips) {
 }  // namespace
 
 std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const MotionDataset& dataset,
-                                        const std::string& cache_path, const ProgressFn& progress) {
-  const std::string key = cache_key(tokenizer);
+                                        const std::string& cache_path, const TokenSearch& search,
+                                        const ProgressFn& progress) {
+  const std::string key = cache_key(tokenizer, search);
   const int64_t fpt = tokenizer.config().frames_per_token();
   std::vector<TokenClip> clips(dataset.size());
   for (size_t i = 0; i < dataset.size(); ++i) {
@@ -160,7 +161,7 @@ std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const 
     const int64_t rows = (dataset.clip(i).length / fpt) * fpt;
     if (rows >= fpt) {
       auto raw = dataset.clip_tensor(i).narrow(0, 0, rows).unsqueeze(0);
-      auto tok = tokenizer.encode_batch(raw).squeeze(0).contiguous();
+      auto tok = tokenizer.encode_batch(raw, search).squeeze(0).contiguous();
       clips[i].tokens.assign(tok.data_ptr<int64_t>(), tok.data_ptr<int64_t>() + tok.numel());
     }
     cache["clips"].push_back({{"id", clips[i].id}, {"tokens", clips[i].tokens}});
@@ -286,11 +287,12 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   MotionDataset train_set = MotionDataset::load(o.data_dir, "train", dopts);
   const bool has_val = fs::exists(fs::path(o.data_dir) / "val.txt");
   std::vector<TokenClip> train_clips = tokenize_dataset(
-      tokenizer, train_set, (fs::path(o.model_dir) / "tokens_train.json").string(), o.progress ? [&](int64_t d, int64_t n, const std::string& s) { return o.progress(0, o.iterations, s + " " + std::to_string(d) + "/" + std::to_string(n)); } : ProgressFn{});
+      tokenizer, train_set, (fs::path(o.model_dir) / "tokens_train.json").string(), o.token_search, o.progress ? [&](int64_t d, int64_t n, const std::string& s) { return o.progress(0, o.iterations, s + " " + std::to_string(d) + "/" + std::to_string(n)); } : ProgressFn{});
   std::vector<TokenClip> val_clips;
   if (has_val) {
     MotionDataset val_set = MotionDataset::load(o.data_dir, "val", dopts);
-    val_clips = tokenize_dataset(tokenizer, val_set, (fs::path(o.model_dir) / "tokens_val.json").string());
+    val_clips =
+        tokenize_dataset(tokenizer, val_set, (fs::path(o.model_dir) / "tokens_val.json").string(), o.token_search);
   } else {
     log("no " + (fs::path(o.data_dir) / "val.txt").string() + ": training without validation");
   }
@@ -384,6 +386,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"seed", o.seed},
                         {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},
                         {"threads", o.threads},
+                        {"token_search", o.token_search.to_json()},
                         {"seconds", elapsed()},
                         {"train_clips", train_clips.size()},
                         {"train_captions", train_segments.size()},

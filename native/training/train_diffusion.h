@@ -25,10 +25,11 @@ struct TokenClip {
   std::vector<Caption> captions;
 };
 
-// Encodes every clip of `dataset` with `tokenizer`, reusing cache_path when it was written for the same clips
-// and the same VQ-VAE weights (and rewriting it otherwise). An empty cache_path disables caching.
+// Encodes every clip of `dataset` with `tokenizer` and `search`, reusing cache_path when it was written for the
+// same clips, VQ-VAE weights and search (and rewriting it otherwise). An empty cache_path disables caching.
 std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const MotionDataset& dataset,
-                                        const std::string& cache_path, const ProgressFn& progress = {});
+                                        const std::string& cache_path, const TokenSearch& search = {},
+                                        const ProgressFn& progress = {});
 
 // One training example: a caption and the token range it describes.
 struct TokenSegment {
@@ -67,6 +68,7 @@ struct TrainDiffusionOptions {
   // Start from a trained diffusion model directory: its architecture, vocabulary and weights (a fine-tune, e.g. on
   // a retrained tokenizer's codes); config's caption_drop and aux_weight still apply.
   std::string init_from;
+  TokenSearch token_search;  // how the clips are encoded into training tokens
   int64_t val_every = 500;
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;

@@ -136,7 +136,7 @@ nlohmann::json VqValidation::to_json() const {
           {"perplexity", perplexity}, {"clips", clips}, {"frames", frames}};
 }
 
-VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_clips) {
+VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_clips, const TokenSearch& search) {
   torch::NoGradGuard no_grad;
   const bool was_training = model->is_training();
   model->eval();
@@ -152,7 +152,7 @@ VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_cli
     if (rows == 0) continue;
     torch::Tensor raw = val.clip_tensor(i).narrow(0, 0, rows);
     torch::Tensor x = val.normalise(raw).unsqueeze(0);
-    torch::Tensor tokens = model->encode(x);
+    torch::Tensor tokens = model->encode(x, val.mean(), val.std(), search);
     torch::Tensor recon = model->decode(tokens);
     recon_sum += torch::smooth_l1_loss(recon, x).item<double>() * rows;
     counts += torch::bincount(tokens.view(-1), {}, k);
@@ -277,6 +277,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
                             {"window", o.window},
                             {"short_window", short_window},
                             {"clip_start_fraction", o.clip_start_fraction},
+                            {"val_search", o.val_search.to_json()},
                             {"lr", o.lr},
                             {"seed", o.seed},
                             {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},
@@ -294,7 +295,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   int64_t sum_n = 0;
 
   const auto run_validation = [&](int64_t step) {
-    VqValidation v = validate_vq(model, val, o.max_val_clips);
+    VqValidation v = validate_vq(model, val, o.max_val_clips, o.val_search);
     result.last = v;
     char line[256];
     std::snprintf(line, sizeof line,

@@ -42,6 +42,7 @@ struct TrainVqOptions {
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;       // CSV rows of running training figures
   int64_t max_val_clips = 0;    // 0: every validation clip
+  TokenSearch val_search;       // how validation encodes; its MPJPE picks the saved model
   std::string command_line;     // recorded in the manifest
   ProgressFn progress;          // (step, iterations, status); returning false stops like `stop`
   std::function<void(const std::string&)> log;  // one line per validation/checkpoint
@@ -68,8 +69,9 @@ struct TrainVqResult {
   VqValidation best, last;
 };
 
-// Whole clips cropped to multiples of 4 frames; max_clips 0 means all.
-VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_clips = 0);
+// Whole clips cropped to multiples of 4 frames, encoded with `search`; max_clips 0 means all.
+VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_clips = 0,
+                         const TokenSearch& search = {});
 
 // Cosine schedule with linear warm-up (step counts from 0).
 double vq_learning_rate(const TrainVqOptions& options, int64_t step);

@@ -67,6 +67,22 @@ TEST(Quantizer, PicksNearestCodeLikeBruteForce) {
   }
 }
 
+TEST(Quantizer, NearestKListsTheClosestCodesInOrderLikeBruteForce) {
+  torch::manual_seed(2);
+  Quantizer q(32, 6);
+  q->initialise(torch::randn({64, 6}));
+  torch::Tensor x = torch::randn({50, 6});
+  torch::Tensor k = q->nearest_k(x, 5);
+  ASSERT_EQ(k.sizes(), (std::vector<int64_t>{50, 5}));
+  EXPECT_TRUE(torch::equal(k.select(1, 0), q->nearest(x)));
+  for (int64_t i = 0; i < x.size(0); ++i) {
+    torch::Tensor order = std::get<1>((q->codebook() - x[i]).pow(2).sum(1).sort());
+    EXPECT_TRUE(torch::equal(k[i], order.narrow(0, 0, 5))) << "row " << i;
+  }
+  EXPECT_THROW(q->nearest_k(x, 0), std::invalid_argument);
+  EXPECT_THROW(q->nearest_k(x, 33), std::invalid_argument);
+}
+
 TEST(Quantizer, InitialisesCodebookFromFirstBatch) {
   torch::manual_seed(2);
   Quantizer q(8, 4);
@@ -205,6 +221,42 @@ TEST(GlobalJoints, MatchFeaturesToJointsOnATurningWalk) {
   EXPECT_GT(reference.select(2, 0).abs().max().item<double>(), 1.0) << "the walk should leave its spot";
 }
 
+// With a lookahead reaching the clip's end every trial scores the whole clip, and the token in place is among the
+// trials, so the search can only bring the decoded clip closer to the input.
+TEST(TokenSearch, BringsTheDecodedClipCloserUsingOnlyNearCodes) {
+  const auto [walk, expected] = turning_walk();
+  const int64_t frames = walk.size(1) / 4 * 4;
+  torch::Tensor raw = walk.narrow(1, 0, frames).to(torch::kFloat32);
+  torch::Tensor mean = raw[0].mean(0), std = raw[0].std(0) + 0.01;
+  torch::Tensor x = (raw - mean) / std;
+  VqVae model = initialised_model(tiny_config());
+  torch::NoGradGuard no_grad;
+  const torch::Tensor real = global_joints(raw);
+  const auto error = [&](const torch::Tensor& tokens) {
+    return (global_joints(model->decode(tokens) * std + mean) - real).norm(2, -1).mean().item<double>();
+  };
+  const torch::Tensor nearest = model->encode(x);
+  const int64_t n = nearest.size(1);
+  EXPECT_TRUE(torch::equal(model->encode(x, mean, std, TokenSearch::nearest()), nearest));
+
+  const TokenSearch search{4, n};
+  const torch::Tensor searched = model->encode(x, mean, std, search);
+  ASSERT_EQ(searched.sizes(), nearest.sizes());
+  EXPECT_TRUE(torch::equal(model->encode(x, mean, std, search), searched)) << "the search must be deterministic";
+  EXPECT_LT(error(searched), error(nearest));
+  EXPECT_LE(error(model->encode(x, mean, std, TokenSearch{4, n, 2})), error(searched) + 1e-6)
+      << "a second pass starts from the first one's tokens";
+  EXPECT_FALSE(torch::equal(searched, nearest));
+  const torch::Tensor near =
+      model->quantizer()->nearest_k(model->encode_latent(x).permute({0, 2, 1}).reshape({n, 8}), 4);
+  for (int64_t i = 0; i < n; ++i)
+    EXPECT_TRUE((near[i] == searched[0][i]).any().item<bool>()) << "token " << i << " is not among its 4 nearest";
+
+  EXPECT_THROW(model->encode(x, mean, std, TokenSearch{0, 8}), std::invalid_argument);
+  EXPECT_THROW(model->encode(x, mean, std, TokenSearch{4, -1}), std::invalid_argument);
+  EXPECT_THROW(model->encode(x, mean, std, TokenSearch{4, 8, 0}), std::invalid_argument);
+}
+
 TEST(VqVae, MetreLossesAreTheMeanPathAndJointErrorsAndNeedTheNormalisation) {
   VqConfig config = tiny_config();
   config.root_path_loss_weight = 2.0;
@@ -295,16 +347,18 @@ TEST(ModelFile, SaveLoadGivesBitIdenticalOutputs) {
   EXPECT_EQ(tok.codebook_size(), 16);
   torch::Tensor raw = torch::randn({2, 24, kFeatureDim});
   torch::NoGradGuard g;
-  torch::Tensor expected_tokens = model->encode((raw - mean) / std);
+  torch::Tensor expected_tokens = model->encode((raw - mean) / std, mean, std, TokenSearch{});
   torch::Tensor tokens = tok.encode_batch(raw);
   EXPECT_TRUE(torch::equal(tokens, expected_tokens));
+  EXPECT_TRUE(torch::equal(tok.encode_batch(raw, TokenSearch::nearest()), model->encode((raw - mean) / std)));
   EXPECT_TRUE(torch::equal(tok.decode_batch(tokens), model->decode(tokens) * std + mean));
   // The Eigen path crops to a multiple of 4 and agrees with the batch path.
   torch::Tensor one = raw[0].to(torch::kFloat64).contiguous();
   Features f = Eigen::Map<const Features>(one.data_ptr<double>(), 24, kFeatureDim);
   std::vector<int64_t> t = tok.encode(f.topRows(23));
   ASSERT_EQ(t.size(), 5u);
-  for (size_t i = 0; i < t.size(); ++i) EXPECT_EQ(t[i], tokens[0][i].item<int64_t>());
+  const torch::Tensor cropped = tok.encode_batch(raw.narrow(0, 0, 1).narrow(1, 0, 20));
+  for (size_t i = 0; i < t.size(); ++i) EXPECT_EQ(t[i], cropped[0][i].item<int64_t>());
   EXPECT_EQ(tok.decode(t).rows(), 20);
   fs::remove_all(dir);
 }

@@ -257,8 +257,9 @@ TEST(TrainVq, DecoderFineTuneKeepsTheTokensAndSurvivesResume) {
   EXPECT_TRUE(b.manifest()["training"]["freeze_encoder"].get<bool>());
   MotionDataset val = MotionDataset::load(data.string(), "val", {false, 4});
   torch::Tensor raw = val.clip_tensor(0).narrow(0, 0, 64).unsqueeze(0);
-  torch::Tensor tokens = a.encode_batch(raw);
-  EXPECT_TRUE(torch::equal(b.encode_batch(raw), tokens));
+  // The searched encoding consults the decoder, so only the nearest codes stay as they were.
+  torch::Tensor tokens = a.encode_batch(raw, TokenSearch::nearest());
+  EXPECT_TRUE(torch::equal(b.encode_batch(raw, TokenSearch::nearest()), tokens));
   EXPECT_FALSE(torch::equal(b.decode_batch(tokens), a.decode_batch(tokens))) << "the decoder must have trained";
 
   TrainVqOptions fresh = tiny_options(data, data / "fresh");
