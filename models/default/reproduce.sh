@@ -16,12 +16,9 @@ export OPENBLAS_NUM_THREADS=1
 "$moddm" train vq --data "$work/data" --model "$work/run" --iterations 8000 --lr 3e-4 --warmup 300 \
   --root-path-loss 0 --global-joint-loss 0 --clip-starts 0 --search 1 --val-clips 120 --seed 1 --threads 2
 "$moddm" tokens export --model "$work/run" --out "$work/ship" --half --data "$work/data"
-# One thread: on two cores it ran faster (1.0 it/s) than two threads (0.7 it/s). v3's diffusion model learnt
-# nearest-code tokens (--search 1), from before the token search that encoding now uses by default.
-"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 3000 --seed 1234 --threads 1 \
-  --search 1
+# One thread: on two cores it ran faster (1.0 it/s) than two threads (0.7 it/s).
+"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 3000 --seed 1234 --threads 1
 # Then resumed on a 6,000-step schedule: the learning rate rises to the schedule's midpoint and decays again.
-"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 6000 --seed 1234 --threads 1 \
-  --search 1 --resume
+"$moddm" train diffusion --data "$work/data" --model "$work/ship" --iterations 6000 --seed 1234 --threads 1 --resume
 # Guidance 2 won the `moddm eval` sweep (docs/RESULTS.md).
 "$moddm" model export --model "$work/ship" --out "$repo/models/default" --half --guidance 2

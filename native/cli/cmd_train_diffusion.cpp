@@ -25,7 +25,7 @@ int run(const std::vector<std::string>& argv) {
   o.threads = args.get_int("threads", o.threads);
   o.resume = args.has("resume");
   o.init_from = args.get("init-from", "");
-  o.token_search = moddm::cli::token_search_flags(args);
+  o.token_search = moddm::cli::token_search_flags(args, o.token_search);
   o.val_every = args.get_int("val-every", int(o.val_every));
   o.checkpoint_every = args.get_int("checkpoint-every", int(o.checkpoint_every));
   o.log_every = args.get_int("log-every", int(o.log_every));

@@ -11,8 +11,7 @@ inline std::vector<std::string> with_token_search_flags(std::vector<std::string>
   return flags;
 }
 
-inline TokenSearch token_search_flags(const Args& args) {
-  TokenSearch search;
+inline TokenSearch token_search_flags(const Args& args, TokenSearch search = {}) {
   search.candidates = args.get_int("search", static_cast<int>(search.candidates));
   search.lookahead = args.get_int("lookahead", static_cast<int>(search.lookahead));
   search.passes = args.get_int("passes", static_cast<int>(search.passes));

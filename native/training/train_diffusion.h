@@ -28,7 +28,8 @@ struct TokenClip {
 // Encodes every clip of `dataset` with `tokenizer` and `search`, reusing cache_path when it was written for the
 // same clips, VQ-VAE weights and search (and rewriting it otherwise). An empty cache_path disables caching.
 std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const MotionDataset& dataset,
-                                        const std::string& cache_path, const TokenSearch& search = {},
+                                        const std::string& cache_path,
+                                        const TokenSearch& search = TokenSearch::nearest(),
                                         const ProgressFn& progress = {});
 
 // One training example: a caption and the token range it describes.
@@ -68,7 +69,9 @@ struct TrainDiffusionOptions {
   // Start from a trained diffusion model directory: its architecture, vocabulary and weights (a fine-tune, e.g. on
   // a retrained tokenizer's codes); config's caption_drop and aux_weight still apply.
   std::string init_from;
-  TokenSearch token_search;  // how the clips are encoded into training tokens
+  // How the clips become training tokens. Nearest codes, as v3 learnt: searched tokens decode the global path far
+  // better, but score a worse reconstruction FID (docs/RESULTS.md), and no diffusion model is measured on them yet.
+  TokenSearch token_search = TokenSearch::nearest();
   int64_t val_every = 500;
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;
