@@ -151,9 +151,14 @@ torch::Tensor VqVaeImpl::decode(const torch::Tensor& tokens) {
 }
 
 void TokenSearch::validate() const {
-  if (candidates < 1) throw std::invalid_argument("the token search needs at least 1 candidate code per token");
-  if (lookahead < 0) throw std::invalid_argument("the token search lookahead must be 0 or more tokens");
-  if (passes < 1) throw std::invalid_argument("the token search needs at least 1 pass");
+  if (candidates < 1)
+    throw std::invalid_argument("the token search needs at least 1 candidate code per token, got " +
+                                std::to_string(candidates) + " (--search 1 is nearest-code encoding)");
+  if (lookahead < 0)
+    throw std::invalid_argument("the token search lookahead must be 0 or more tokens, got " +
+                                std::to_string(lookahead));
+  if (passes < 1)
+    throw std::invalid_argument("the token search needs at least 1 pass, got " + std::to_string(passes));
 }
 
 nlohmann::json TokenSearch::to_json() const {
