@@ -6,8 +6,7 @@ usage: token_search.py --model MODEL_DIR --data DATA_DIR [--split test] [--every
 
 Each clip is encoded with each setting (candidates x lookahead tokens, one pass) and decoded; joints come from the
 features as features_to_joints recovers them, and the errors are means over all frames as in `moddm tokens
-evaluate`. Times are wall-clock for the encoding alone, on the threads ATen
-is given (OMP_NUM_THREADS).
+evaluate`. Times are wall-clock for the encoding alone, on the threads ATen is given (OMP_NUM_THREADS).
 """
 import argparse
 import os

@@ -39,8 +39,8 @@ class QuantizerImpl : public torch::nn::Module {
  private:
   int64_t codebook_size_, code_dim_;
   double decay_;
-  torch::Tensor squared_distances(const torch::Tensor& flat) const;  // (N, K), up to a per-row constant
   torch::Tensor codebook_, ema_count_, ema_sum_, initialised_;
+  torch::Tensor squared_distances(const torch::Tensor& flat) const;  // (N, K), up to a per-row constant
 };
 TORCH_MODULE(Quantizer);
 

@@ -247,8 +247,8 @@ TEST(TokenSearch, BringsTheDecodedClipCloserUsingOnlyNearCodes) {
   EXPECT_LE(error(model->encode(x, mean, std, TokenSearch{4, n, 2})), error(searched) + 1e-6)
       << "a second pass starts from the first one's tokens";
   EXPECT_FALSE(torch::equal(searched, nearest));
-  const torch::Tensor near =
-      model->quantizer()->nearest_k(model->encode_latent(x).permute({0, 2, 1}).reshape({n, 8}), 4);
+  const torch::Tensor latent = model->encode_latent(x).permute({0, 2, 1}).reshape({n, tiny_config().code_dim});
+  const torch::Tensor near = model->quantizer()->nearest_k(latent, 4);
   for (int64_t i = 0; i < n; ++i)
     EXPECT_TRUE((near[i] == searched[0][i]).any().item<bool>()) << "token " << i << " is not among its 4 nearest";
 
