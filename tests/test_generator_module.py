@@ -46,13 +46,14 @@ def model_dir(tmp_path_factory):
 
 def test_generate_shapes_info_and_vocabulary(moddm_native, model_dir):
     g = moddm_native.Generator(model_dir)
-    out = g.generate("a person jumps forward", 2.4, steps=5, seed=3, count=2)
+    out = g.generate("a person jumps forward", seconds=2.4, steps=5, seed=3, count=2)
     assert out.dtype == np.float32 and out.shape == (2, 48, 263)
     assert np.isfinite(out).all()
     assert "jumps" in g.vocabulary
     info = g.info
     assert info["fps"] == 20 and info["steps"] == 20
-    assert info["limits"]["max_seconds"] == pytest.approx(9.8)
+    assert info["limits"]["window_seconds"] == pytest.approx(9.8)
+    assert info["limits"]["max_seconds"] == pytest.approx(600.0)
     assert info["training"]["step"] == 10
     joints = g.joints(out[0])
     assert joints.shape == (48, 22, 3)
@@ -60,10 +61,10 @@ def test_generate_shapes_info_and_vocabulary(moddm_native, model_dir):
 
 def test_same_seed_same_motion_and_unconditional(moddm_native, model_dir):
     g = moddm_native.Generator(model_dir)
-    a = g.generate("a person walks forward", 3.0, steps=4, seed=9)
-    b = g.generate("a person walks forward", 3.0, steps=4, seed=9)
+    a = g.generate("a person walks forward", seconds=3.0, steps=4, seed=9)
+    b = g.generate("a person walks forward", seconds=3.0, steps=4, seed=9)
     np.testing.assert_array_equal(a, b)
-    assert g.generate("", 2.0, steps=4).shape == (1, 40, 263)
+    assert g.generate("", seconds=2.0, steps=4).shape == (1, 40, 263)
 
 
 def test_tuned_sampling_defaults_travel_with_the_exported_model(moddm_native, model_dir, tmp_path):
@@ -73,10 +74,10 @@ def test_tuned_sampling_defaults_travel_with_the_exported_model(moddm_native, mo
                     "--truncation", "0.9"], check=True, capture_output=True)
     g = moddm_native.Generator(str(tuned))
     assert g.info["sampling"] == {"guidance": 2.0, "truncation": 0.9}
-    default = g.generate("a person walks forward", 3.0, steps=5, seed=4)
-    np.testing.assert_array_equal(default, g.generate("a person walks forward", 3.0, steps=5, seed=4, guidance=2,
+    default = g.generate("a person walks forward", seconds=3.0, steps=5, seed=4)
+    np.testing.assert_array_equal(default, g.generate("a person walks forward", seconds=3.0, steps=5, seed=4, guidance=2,
                                                       truncation=0.9))
-    assert not np.array_equal(default, g.generate("a person walks forward", 3.0, steps=5, seed=4, guidance=4,
+    assert not np.array_equal(default, g.generate("a person walks forward", seconds=3.0, steps=5, seed=4, guidance=4,
                                                   truncation=1.0))
     bad = subprocess.run([_moddm_binary(), "model", "export", "--model", model_dir, "--out", str(tmp_path / "bad"),
                           "--truncation", "1.5"], capture_output=True, text=True)
@@ -86,18 +87,52 @@ def test_tuned_sampling_defaults_travel_with_the_exported_model(moddm_native, mo
 def test_progress_cancel_and_word_mappings(moddm_native, model_dir):
     g = moddm_native.Generator(model_dir)
     seen = []
-    g.generate("a person hops forward", 2.0, steps=4, progress=lambda done, total: seen.append((done, total)))
+    g.generate("a person hops forward", seconds=2.0, steps=4, progress=lambda done, total: seen.append((done, total)))
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
     assert [m["word"] for m in g.last_word_mappings] == ["hops"]
     with pytest.raises(moddm_native.Cancelled):
-        g.generate("a person walks", 2.0, steps=4, progress=lambda done, total: done < 2)
+        g.generate("a person walks", seconds=2.0, steps=4, progress=lambda done, total: done < 2)
 
 
 def test_bad_input(moddm_native, model_dir, tmp_path):
     g = moddm_native.Generator(model_dir)
-    with pytest.raises(ValueError, match="outside what this model supports"):
-        g.generate("a person walks", 30.0)
+    with pytest.raises(ValueError, match="outside what one request supports"):
+        g.generate("a person walks", seconds=601.0)
+    with pytest.raises(ValueError, match="shorter than the 10 this model generates"):
+        g.generate("a person walks", seconds=1.0)
+    with pytest.raises(TypeError):
+        g.generate("a person walks", 3.0)  # everything after the prompt is a keyword
+    with pytest.raises(ValueError, match="263"):
+        g.generate("a person walks", seconds=3.0, before=np.zeros((20, 7), np.float32))
     with pytest.raises(ValueError):
-        g.generate("a person walks", 3.0, steps=500)
+        g.generate("a person walks", seconds=3.0, steps=500)
     with pytest.raises(RuntimeError):
         moddm_native.Generator(str(tmp_path / "missing"))
+
+
+def test_timeline_of_clauses_continuation_and_inbetweening(moddm_native, model_dir):
+    g = moddm_native.Generator(model_dir)
+    assert g.clauses("a person walks forward, then jumps", 4.0) == [("a person walks forward", 2.0),
+                                                                    ("a person jumps", 2.0)]
+    chained = g.generate("a person walks forward, then jumps", seconds=12.0, steps=4, seed=1)
+    assert chained.shape == (1, 240, 263)
+    plan = g.last_plan
+    assert [(s["prompt"], s["first_frame"], s["frames"]) for s in plan["segments"]] == [
+        ("a person walks forward", 0, 120), ("a person jumps", 120, 120)]
+    assert plan["new_frames"] == (0, 240)
+    np.testing.assert_array_equal(chained, g.generate("a person walks forward, then jumps", seconds=12.0, steps=4,
+                                                      seed=1))
+    segments = g.generate(segments=[("a person walks forward", 2.0), ("a person jumps", 3.0)], steps=4)
+    assert segments.shape == (1, 100, 263)
+
+    clip = chained[0, :80]
+    continued = g.generate("a person jumps", seconds=2.0, before=clip, steps=4, count=2)
+    assert continued.shape == (2, 120, 263)
+    assert g.last_plan["new_frames"] == (80, 120) and g.last_plan["before_frames"] == 80
+    # The given part's tokens are kept in every variation; the new part is sampled for each.
+    tokens = g.last_tokens
+    assert tokens.shape == (2, 30)
+    np.testing.assert_array_equal(tokens[0, :20], tokens[1, :20])
+    between = g.generate("a person walks", seconds=2.0, before=clip[:42], after=clip[40:], steps=4)
+    assert g.last_plan["before_frames"] == 40 and g.last_plan["after_frames"] == 40
+    assert between.shape == (1, 120, 263) and g.last_plan["new_frames"] == (40, 80)

@@ -89,8 +89,9 @@ def generate(request, model_dir, progress=None):
     with _generating:
         model = generator(model_dir)
         try:
-            features = model.generate(request.prompt, request.seconds, request.steps, request.guidance, request.seed,
-                                      request.variations, request.truncation, callback)
+            features = model.generate(request.prompt, seconds=request.seconds, steps=request.steps,
+                                      guidance=request.guidance, seed=request.seed, count=request.variations,
+                                      truncation=request.truncation, progress=callback)
         except (RuntimeError, ValueError) as error:
             raise ModdmError(f"generation failed: {error}") from None
     return np.asarray(features, dtype=np.float32)

@@ -2,11 +2,14 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include "cli/command.h"
 #include "models/motion_generator.h"
 #include "models/torch_runtime.h"
 #include "motion/feature_codec.h"
+#include "motion/ground_placement.h"
+#include "motion/motion_file.h"
 #include "motion/npy.h"
 #include "motion/reference_bvh.h"
 
@@ -25,12 +28,52 @@ std::string numbered(const fs::path& out, int64_t i, int64_t count) {
   return (out.parent_path() / (out.stem().string() + "_" + std::to_string(i + 1) + out.extension().string())).string();
 }
 
-int run(const std::vector<std::string>& argv) {
+// "a person walks forward: 4; waves with the right hand: 2.5" -> segments.
+std::vector<moddm::Segment> parse_segments(const std::string& text) {
+  std::vector<moddm::Segment> out;
+  std::stringstream list(text);
+  for (std::string item; std::getline(list, item, ';');) {
+    if (item.find_first_not_of(" \t") == std::string::npos) continue;
+    const size_t colon = item.rfind(':');
+    char* end = nullptr;
+    const double seconds = colon == std::string::npos ? 0.0 : std::strtod(item.c_str() + colon + 1, &end);
+    if (colon == std::string::npos || end == item.c_str() + colon + 1 ||
+        std::string(end).find_first_not_of(" \t") != std::string::npos)
+      throw std::invalid_argument("--segments takes \"caption: seconds; caption: seconds ...\", got \"" + item + "\"");
+    out.push_back({item.substr(0, colon), seconds});
+  }
+  if (out.empty()) throw std::invalid_argument("--segments lists no segment");
+  return out;
+}
+
+// `--between A B` takes two values, which the flag parser does not: they are taken out first.
+std::pair<std::vector<std::string>, std::vector<std::string>> take_between(const std::vector<std::string>& argv) {
+  std::vector<std::string> rest, between;
+  for (size_t i = 0; i < argv.size(); ++i) {
+    if (argv[i] != "--between") {
+      rest.push_back(argv[i]);
+      continue;
+    }
+    if (i + 2 >= argv.size() || argv[i + 1].rfind("--", 0) == 0 || argv[i + 2].rfind("--", 0) == 0)
+      throw std::invalid_argument("--between takes two motion files: --between a.npy b.bvh --seconds S");
+    between = {argv[i + 1], argv[i + 2]};
+    i += 2;
+  }
+  return {rest, between};
+}
+
+int run(const std::vector<std::string>& all_args) {
+  auto [argv, between] = take_between(all_args);
   moddm::cli::Args args(argv);
-  args.allow_only({"seconds", "seed", "out", "model", "steps", "guidance", "count", "truncation", "threads"});
-  if (args.positional().size() != 1)
-    throw std::invalid_argument("give one prompt in quotes, e.g. moddm generate \"a person walks forward\" --out walk.bvh "
-                                "(an empty prompt \"\" generates unconditionally)");
+  args.allow_only({"seconds", "seed", "out", "model", "steps", "guidance", "count", "truncation", "threads",
+                   "segments", "continue", "between", "context"});
+  const bool has_segments = args.has("segments");
+  if (args.positional().size() != (has_segments ? 0u : 1u))
+    throw std::invalid_argument(has_segments ? "give either a prompt or --segments, not both"
+                                             : "give one prompt in quotes, e.g. moddm generate \"a person walks forward\" "
+                                               "--out walk.bvh (an empty prompt \"\" generates unconditionally)");
+  if (!between.empty() && args.has("continue"))
+    throw std::invalid_argument("--continue and --between exclude each other (--between A B continues A into B)");
   const fs::path out = args.require("out");
   const std::string ext = out.extension().string();
   if (ext != ".bvh" && ext != ".npy" && ext != ".json")
@@ -40,23 +83,51 @@ int run(const std::vector<std::string>& argv) {
   auto generator = moddm::MotionGenerator::load(model_dir);
 
   moddm::GenerationRequest req;
-  req.prompt = args.positional()[0];
+  if (has_segments) req.segments = parse_segments(args.get("segments", ""));
+  else req.prompt = args.positional()[0];
   req.seconds = args.get_double("seconds", req.seconds);
   req.count = args.get_int("count", 1);
+  req.context_seconds = args.get_double("context", req.context_seconds);
   req.sampling = generator->default_sampling();
   req.sampling.steps = args.get_int("steps", 0);
   req.sampling.guidance = args.get_double("guidance", req.sampling.guidance);
   req.sampling.truncation = args.get_double("truncation", req.sampling.truncation);
   req.sampling.seed = uint64_t(args.get_int("seed", 0));
-  req.seconds = double(generator->tokens_for_seconds(req.seconds) * generator->config().frames_per_token) /
-                double(generator->config().fps);  // validated and rounded to whole tokens
-  for (const auto& m : generator->encode_prompt(req.prompt).mappings)
-    std::fprintf(stderr, "word \"%s\" is not in the model's vocabulary: read as \"%s\" (%s)\n", m.word.c_str(),
-                 m.mapped_to.c_str(), m.how.c_str());
+  const std::string continue_from = args.has("continue") ? args.get("continue", "") : (between.empty() ? "" : between[0]);
+  // The given motion as the reference joints the output is placed on: where its file puts it.
+  moddm::Joints before_joints(0, 3 * moddm::kNumJoints), after_joints(0, 3 * moddm::kNumJoints);
+  const int64_t frames_per_token = generator->config().frames_per_token;
+  bool before_placed = true;
+  if (!continue_from.empty()) {
+    const moddm::MotionFile given = moddm::read_motion_file(continue_from);
+    before_placed = given.placed;
+    req.before = generator->encode_motion(given.features, /*keep_end=*/true);
+    before_joints = given.joints.bottomRows(int64_t(req.before.size()) * frames_per_token);
+  }
+  if (!between.empty()) {
+    const moddm::MotionFile given = moddm::read_motion_file(between[1]);
+    req.after = generator->encode_motion(given.features, /*keep_end=*/false);
+    // Only joint positions in both files say where the second motion stands relative to the first.
+    if (given.placed && before_placed) after_joints = given.joints.topRows(int64_t(req.after.size()) * frames_per_token);
+  }
+  const auto segments = generator->plan_segments(req);
+  const auto windows = generator->plan_windows(req);  // validates the timeline before any sampling
+  const double seconds_per_token = double(generator->config().frames_per_token) / double(generator->config().fps);
+  if (segments.size() > 1)
+    for (const auto& s : segments)
+      std::fprintf(stderr, "segment %.1f s: \"%s\"\n", double(s.tokens) * seconds_per_token, s.prompt.c_str());
+  for (const auto& s : segments)
+    for (const auto& m : generator->encode_prompt(s.prompt).mappings)
+      std::fprintf(stderr, "word \"%s\" is not in the model's vocabulary: read as \"%s\" (%s)\n", m.word.c_str(),
+                   m.mapped_to.c_str(), m.how.c_str());
   const int64_t steps = int64_t(moddm::sampling_steps(generator->schedule().steps(), req.sampling.steps).size());
-  moddm::ProgressBar bar("generate", steps);
+  moddm::ProgressBar bar("generate", steps * int64_t(windows.size()));
   auto result = generator->generate(req, bar.callback());
   bar.finish();
+  const double seconds = double(result.tokens.size(1)) * seconds_per_token;
+  if (result.before_tokens + result.after_tokens > 0)
+    std::fprintf(stderr, "new motion: frames %lld to %lld of %lld (the rest is the given motion, re-encoded)\n",
+                 (long long)result.new_begin(), (long long)result.new_end(), (long long)result.features.size(1));
 
   const int64_t fps = generator->config().fps;
   if (!out.parent_path().empty()) fs::create_directories(out.parent_path());
@@ -67,12 +138,19 @@ int run(const std::vector<std::string>& argv) {
       auto f = result.features[i].contiguous();
       moddm::write_npy(path, {f.size(0), f.size(1)}, f.data_ptr<float>());
     } else {
-      moddm::Joints joints = moddm::features_to_joints(features);
+      const moddm::Joints joints = moddm::splice_motion(moddm::features_to_joints(features), before_joints, after_joints);
       if (ext == ".bvh") {
         moddm::write_reference_bvh(path, joints, double(fps));
       } else {
+        nlohmann::json segment_list = nlohmann::json::array();
+        for (const auto& seg : result.segments)
+          segment_list.push_back({{"prompt", seg.prompt},
+                                  {"first_frame", seg.first_token * result.frames_per_token},
+                                  {"frames", seg.tokens * result.frames_per_token}});
         nlohmann::json j = {{"prompt", req.prompt},
-                            {"seconds", req.seconds},
+                            {"segments", segment_list},
+                            {"new_frames", {result.new_begin(), result.new_end()}},
+                            {"seconds", seconds},
                             {"fps", fps},
                             {"seed", req.sampling.seed},
                             {"variation", i + 1},
@@ -92,14 +170,18 @@ int run(const std::vector<std::string>& argv) {
       }
     }
     std::fprintf(stderr, "wrote %s (%lld frames, %.1f s at %lld fps)\n", path.c_str(),
-                 (long long)result.features.size(1), req.seconds, (long long)fps);
+                 (long long)result.features.size(1), seconds, (long long)fps);
   }
   return 0;
 }
 
 moddm::cli::RegisterCommand reg("generate",
-                                "text to motion: \"PROMPT\" --out FILE.bvh|.npy|.json [--seconds 6] [--seed 0] "
-                                "[--count N] [--steps N] [--guidance s (1 = none; default: the model's)] [--truncation r] [--model DIR]",
+                                "text to motion: \"PROMPT\" --out FILE.bvh|.npy|.json [--seconds 6] [--seed 0] [--count N] "
+                                "[--steps N] [--guidance s (1 = none; default: the model's)] [--truncation r] "
+                                "[--model DIR]; a prompt chaining clauses (then, and then, after that, afterwards, "
+                                "before, ;) is generated clause by clause, or give [--segments \"caption: s; caption: "
+                                "s\"]; [--continue clip.npy|.bvh] continues a motion, [--between a b] fills the "
+                                "--seconds between two; [--context s] given motion each window sees (default 1.6)",
                                 run);
 
 }  // namespace

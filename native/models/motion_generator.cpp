@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "models/model_file.h"
+#include "text/clauses.h"
 #include "text/tokenizer.h"
 
 namespace fs = std::filesystem;
@@ -178,42 +179,199 @@ SamplingOptions MotionGenerator::default_sampling() const {
 Encoded MotionGenerator::encode_prompt(const std::string& prompt) const { return vocabulary_.encode(prompt, lexicon_); }
 
 int64_t MotionGenerator::tokens_for_seconds(double seconds) const {
-  const auto& c = config();
-  if (!std::isfinite(seconds) || seconds < c.min_seconds() - 1e-9 || seconds > c.max_seconds() + 1e-9) {
+  if (!std::isfinite(seconds) || seconds <= 0.0 || seconds > kMaxTimelineSeconds + 1e-9) {
     char buf[200];
-    std::snprintf(buf, sizeof buf, "duration %g s is outside what this model supports (%.1f to %.1f s)", seconds,
-                  c.min_seconds(), c.max_seconds());
+    std::snprintf(buf, sizeof buf, "duration %g s is outside what one request supports (more than 0 and at most %.0f s)",
+                  seconds, kMaxTimelineSeconds);
     throw std::invalid_argument(buf);
   }
-  int64_t n = int64_t(std::llround(seconds * double(c.fps) / double(c.frames_per_token)));
-  return std::clamp(n, c.min_tokens, c.denoiser.max_tokens);
+  const auto& c = config();
+  return std::max<int64_t>(1, std::llround(seconds * double(c.fps) / double(c.frames_per_token)));
 }
 
+int64_t MotionGenerator::context_tokens(double seconds) const {
+  if (!std::isfinite(seconds) || seconds < 0.0)
+    throw std::invalid_argument("the context must be 0 s or more, got " + std::to_string(seconds));
+  const auto& c = config();
+  return std::llround(seconds * double(c.fps) / double(c.frames_per_token));
+}
+
+std::vector<TimelineWindow> plan_timeline(int64_t before, const std::vector<int64_t>& segment_tokens, int64_t after,
+                                          int64_t max_tokens, int64_t min_tokens, int64_t context) {
+  if (before < 0 || after < 0 || context < 0 || min_tokens < 1 || max_tokens < min_tokens)
+    throw std::invalid_argument("timeline: bad token counts");
+  if (segment_tokens.empty()) throw std::invalid_argument("timeline: nothing to generate (no segments)");
+  int64_t total = before + after;
+  for (int64_t n : segment_tokens) {
+    if (n < 1) throw std::invalid_argument("timeline: every segment needs at least one token");
+    total += n;
+  }
+  if (total < min_tokens)
+    throw std::invalid_argument("the motion would be " + std::to_string(total) + " tokens long, shorter than the " +
+                                std::to_string(min_tokens) + " this model generates at least; ask for a longer duration");
+  context = std::min(context, (max_tokens - 1) / 2);  // leaves every window room for a new token between contexts
+  std::vector<TimelineWindow> windows;
+  int64_t pos = before;
+  for (size_t s = 0; s < segment_tokens.size(); ++s) {
+    const bool last_segment = s + 1 == segment_tokens.size();
+    const int64_t right_context = last_segment ? std::min(context, after) : 0;
+    for (int64_t left_to_do = segment_tokens[s]; left_to_do > 0;) {
+      int64_t left = std::min(context, pos);
+      int64_t chunk = left_to_do;
+      if (left + chunk + right_context > max_tokens) {
+        // Near-equal parts: each holds max_tokens - context new tokens, the last one also its right context.
+        const int64_t middle = max_tokens - context, last = middle - right_context;
+        const int64_t parts = 1 + (std::max<int64_t>(left_to_do - last, 0) + middle - 1) / middle;
+        chunk = std::min((left_to_do + parts - 1) / parts, max_tokens - left);
+      }
+      int64_t right = chunk == left_to_do ? right_context : 0;
+      // Too short a window takes more of the given motion on its left, then on its right, then samples ahead
+      // of its part (those tokens are sampled again by the next window).
+      int64_t missing = std::max<int64_t>(0, min_tokens - (left + chunk + right));
+      const int64_t more_left = std::min(missing, pos - left);
+      left += more_left;
+      missing -= more_left;
+      TimelineWindow w;
+      w.begin = pos - left;
+      w.first_new = pos;
+      w.end_new = pos + chunk;
+      w.end = std::min(total, w.end_new + right + missing);
+      w.begin = std::max<int64_t>(0, std::min(w.begin, w.end - min_tokens));
+      w.segment = s;
+      windows.push_back(w);
+      pos += chunk;
+      left_to_do -= chunk;
+    }
+  }
+  return windows;
+}
+
+std::vector<PlannedSegment> MotionGenerator::plan_segments(const GenerationRequest& request) const {
+  std::vector<PlannedSegment> out;
+  if (!request.segments.empty()) {
+    for (const Segment& segment : request.segments) out.push_back({segment.prompt, 0, tokens_for_seconds(segment.seconds)});
+    return out;
+  }
+  const int64_t total = tokens_for_seconds(request.seconds);
+  std::vector<std::string> clauses = split_clauses(request.prompt, lexicon_);
+  if (clauses.size() == 1) clauses.front() = request.prompt;  // one clause is read exactly as written
+  const int64_t n = int64_t(clauses.size());
+  if (total < n)
+    throw std::invalid_argument("the prompt has " + std::to_string(n) + " clauses but " + std::to_string(request.seconds) +
+                                " s holds only " + std::to_string(total) + " tokens; give it more time or use segments");
+  for (int64_t k = 0; k < n; ++k) out.push_back({clauses[size_t(k)], 0, total / n + (k < total % n ? 1 : 0)});
+  return out;
+}
+
+std::vector<TimelineWindow> MotionGenerator::plan_windows(const GenerationRequest& request) const {
+  std::vector<int64_t> tokens;
+  for (const PlannedSegment& segment : plan_segments(request)) tokens.push_back(segment.tokens);
+  return plan_timeline(int64_t(request.before.size()), tokens, int64_t(request.after.size()),
+                       config().denoiser.max_tokens, config().min_tokens, context_tokens(request.context_seconds));
+}
+
+namespace {
+
+// Window 0 keeps the request's seed, so a motion of one window samples exactly as it always has.
+uint64_t window_seed(uint64_t seed, size_t window) {
+  if (window == 0) return seed;
+  uint64_t z = seed + 0x9E3779B97F4A7C15ull * uint64_t(window);
+  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+  return z ^ (z >> 31);
+}
+
+}  // namespace
+
 GenerationResult MotionGenerator::generate(const GenerationRequest& request, const ProgressFn& progress) const {
-  const int64_t length = tokens_for_seconds(request.seconds);
   if (request.count < 1 || request.count > 64)
     throw std::invalid_argument("count must be between 1 and 64, got " + std::to_string(request.count));
-  Encoded encoded = encode_prompt(request.prompt);
-  torch::NoGradGuard no_grad;
-  const int64_t n = request.count;
-  // The caption rows, then the null rows, computed once for all steps.
-  std::vector<std::vector<int64_t>> ids(size_t(n), encoded.ids);
-  ids.resize(size_t(2 * n));
-  TextCondition both = model_->condition(ids);
-  TextCondition cond{both.features.narrow(0, 0, n), both.valid.narrow(0, 0, n)};
-  SamplingOptions options = request.sampling;
-  if (encoded.ids.empty()) options.guidance = 1.0;  // unconditional: the caption rows already hold the null condition
-  auto valid = torch::ones({2 * n, length}, torch::kBool);
-  X0Predictor predict = [&](const torch::Tensor& x_t, int64_t t, bool with_null) {
-    const int64_t rows = x_t.size(0);
-    auto steps = torch::full({rows}, t, torch::kLong);
-    return model_->forward(x_t, steps, valid.narrow(0, 0, rows), with_null ? both : cond);
-  };
   GenerationResult result;
-  result.tokens = sample_tokens(schedule_, predict, n, length, options, progress);
-  result.features = tokenizer_.decode_batch(result.tokens);
-  result.word_mappings = std::move(encoded.mappings);
+  result.segments = plan_segments(request);
+  const std::vector<TimelineWindow> windows = plan_windows(request);
+  const int64_t K = config().denoiser.num_codes;
+  for (const auto* given : {&request.before, &request.after})
+    for (int64_t token : *given)
+      if (token < 0 || token >= K)
+        throw std::invalid_argument("given tokens must be codes in [0, " + std::to_string(K) + "), got " +
+                                    std::to_string(token));
+  const int64_t n = request.count, before = int64_t(request.before.size()), after = int64_t(request.after.size());
+  int64_t position = before;
+  for (PlannedSegment& segment : result.segments) {
+    segment.first_token = position;
+    position += segment.tokens;
+  }
+  const int64_t total = position + after;
+  // The timeline, and which of its tokens were given (the rest are sampled, window by window).
+  auto timeline = torch::zeros({n, total}, torch::kLong);
+  auto given = torch::zeros({total}, torch::kBool);
+  if (before > 0) {
+    timeline.narrow(1, 0, before).copy_(torch::tensor(request.before, torch::kLong).expand({n, before}));
+    given.narrow(0, 0, before).fill_(true);
+  }
+  if (after > 0) {
+    timeline.narrow(1, total - after, after).copy_(torch::tensor(request.after, torch::kLong).expand({n, after}));
+    given.narrow(0, total - after, after).fill_(true);
+  }
+
+  torch::NoGradGuard no_grad;
+  // Each caption's rows, then the null rows, computed once for all its windows and steps.
+  std::vector<TextCondition> both_of;
+  std::vector<bool> unconditional;
+  for (const PlannedSegment& segment : result.segments) {
+    Encoded encoded = encode_prompt(segment.prompt);
+    std::vector<std::vector<int64_t>> ids(size_t(n), encoded.ids);
+    ids.resize(size_t(2 * n));
+    both_of.push_back(model_->condition(ids));
+    unconditional.push_back(encoded.ids.empty());
+    for (WordMapping& m : encoded.mappings) result.word_mappings.push_back(std::move(m));
+  }
+  const int64_t steps = int64_t(sampling_steps(schedule_.steps(), request.sampling.steps).size());
+  const int64_t all_steps = steps * int64_t(windows.size());
+  for (size_t w = 0; w < windows.size(); ++w) {
+    const TimelineWindow& window = windows[w];
+    const int64_t length = window.end - window.begin;
+    const TextCondition& both = both_of[window.segment];
+    TextCondition cond{both.features.narrow(0, 0, n), both.valid.narrow(0, 0, n)};
+    auto valid = torch::ones({2 * n, length}, torch::kBool);
+    X0Predictor predict = [&](const torch::Tensor& x_t, int64_t t, bool with_null) {
+      const int64_t rows = x_t.size(0);
+      auto step = torch::full({rows}, t, torch::kLong);
+      return model_->forward(x_t, step, valid.narrow(0, 0, rows), with_null ? both : cond);
+    };
+    SamplingOptions options = request.sampling;
+    options.seed = window_seed(request.sampling.seed, w);
+    if (unconditional[window.segment]) options.guidance = 1.0;  // the caption rows already hold the null condition
+    // Given: the tokens left of the window's part (given or sampled before) and the given ones on its right.
+    auto position_in_window = torch::arange(window.begin, window.end, torch::kLong);
+    auto keep = (position_in_window < window.first_new) | given.narrow(0, window.begin, length);
+    KnownTokens known;
+    if (keep.any().item<bool>()) known = {timeline.narrow(1, window.begin, length), keep};
+    const int64_t done_before = steps * int64_t(w);
+    ProgressFn window_progress;
+    if (progress)
+      window_progress = [&](int64_t done, int64_t, const std::string& status) {
+        return progress(done_before + done, all_steps, status);
+      };
+    auto sampled = sample_tokens(schedule_, predict, n, length, options, window_progress, known);
+    timeline.narrow(1, window.first_new, window.end_new - window.first_new)
+        .copy_(sampled.narrow(1, window.first_new - window.begin, window.end_new - window.first_new));
+  }
+  result.tokens = timeline;
+  result.features = tokenizer_.decode_batch(timeline);
+  result.before_tokens = before;
+  result.after_tokens = after;
+  result.frames_per_token = config().frames_per_token;
   return result;
+}
+
+std::vector<int64_t> MotionGenerator::encode_motion(const Features& raw, bool keep_end, const TokenSearch& search) const {
+  const int64_t f = config().frames_per_token;
+  const int64_t rows = raw.rows() / f * f;
+  if (rows == 0)
+    throw std::invalid_argument("the given motion has " + std::to_string(raw.rows()) + " frames; it needs at least " +
+                                std::to_string(f) + " (one token)");
+  return tokenizer_.encode(keep_end ? Features(raw.bottomRows(rows)) : Features(raw.topRows(rows)), search);
 }
 
 std::string default_model_dir() {

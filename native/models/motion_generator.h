@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "models/denoiser.h"
-#include "models/diffusion_schedule.h"
+#include "models/diffusion_sampler.h"
 #include "models/text_encoder.h"
 #include "models/vqvae.h"
 #include "motion/progress.h"
@@ -73,17 +73,61 @@ void save_diffusion(const std::string& dir, MotionDiffusion& model, const Vocabu
 // Reads and validates diffusion.json + diffusion.pt of dir; the vocabulary and manifest go to the out params.
 MotionDiffusion load_diffusion(const std::string& dir, Vocabulary& vocabulary, nlohmann::json& manifest);
 
-struct GenerationRequest {
-  std::string prompt;  // empty (no words): unconditional generation
-  double seconds = 6.0;
-  int64_t count = 1;   // variations sampled together
-  SamplingOptions sampling;  // start from MotionGenerator::default_sampling()
+// A caption and how long its motion lasts.
+struct Segment {
+  std::string prompt;
+  double seconds = 0.0;
 };
 
+// Longest timeline one request may produce; longer work is several requests (each continues the last).
+inline constexpr double kMaxTimelineSeconds = 600.0;
+// Given motion each window of a timeline sees next to the tokens it samples, unless the request says otherwise.
+inline constexpr double kDefaultContextSeconds = 1.6;
+
+// What to generate. The new motion is a timeline of segments, each sampled in windows of at most the model's
+// max_tokens; every window after the first is in-painted after (and the last one before) the tokens around it, so
+// the whole timeline decodes as one continuous motion of any length.
+struct GenerationRequest {
+  std::string prompt;  // split into clauses in time order (text/clauses.h); empty: unconditional
+  double seconds = 6.0;  // the new motion's length, shared equally among the prompt's clauses
+  std::vector<Segment> segments;  // when given: exact captions and durations instead of prompt and seconds
+  int64_t count = 1;   // variations sampled together
+  SamplingOptions sampling;  // start from MotionGenerator::default_sampling()
+  std::vector<int64_t> before;  // given tokens the new motion continues (a clip, an earlier generation)
+  std::vector<int64_t> after;   // given tokens the new motion leads into (in-betweening)
+  double context_seconds = kDefaultContextSeconds;
+};
+
+// Where a caption's motion lies on the timeline, in tokens.
+struct PlannedSegment {
+  std::string prompt;  // as the model reads it (a clause with its borrowed subject)
+  int64_t first_token = 0, tokens = 0;
+};
+
+// One sampling pass of a timeline: tokens [begin, end) are shown to the model, [first_new, end_new) of them are
+// sampled under segment `segment`'s caption and the rest are given.
+struct TimelineWindow {
+  int64_t begin = 0, end = 0, first_new = 0, end_new = 0;
+  size_t segment = 0;
+};
+
+// The windows that sample `segment_tokens` new tokens per segment between `before` and `after` given tokens,
+// left to right: each holds at most max_tokens and at least min_tokens, with up to `context` given or already
+// sampled tokens on its left, and the last one up to `context` of the `after` tokens on its right. Segments
+// longer than a window are sampled in near-equal parts, each continuing the one before.
+std::vector<TimelineWindow> plan_timeline(int64_t before, const std::vector<int64_t>& segment_tokens, int64_t after,
+                                          int64_t max_tokens, int64_t min_tokens, int64_t context);
+
 struct GenerationResult {
-  torch::Tensor features;  // [count, frames, 263] raw float32 features, 20 fps
-  torch::Tensor tokens;    // [count, frames / 4] int64
-  std::vector<WordMapping> word_mappings;  // words read through WordNet (or unknown)
+  torch::Tensor features;  // [count, frames, 263] raw float32 features of the whole timeline, 20 fps
+  torch::Tensor tokens;    // [count, frames / 4] int64: the given `before` tokens, the new ones, the given `after`
+  std::vector<WordMapping> word_mappings;  // words read through WordNet (or unknown), over all segments
+  std::vector<PlannedSegment> segments;
+  int64_t before_tokens = 0, after_tokens = 0;
+  int64_t frames_per_token = 4;
+  // Frames [new_begin, new_end) of `features` hold the new motion.
+  int64_t new_begin() const { return before_tokens * frames_per_token; }
+  int64_t new_end() const { return (tokens.size(1) - after_tokens) * frames_per_token; }
 };
 
 class MotionGenerator {
@@ -91,14 +135,27 @@ class MotionGenerator {
   // Loads vqvae + diffusion from model_dir and checks they fit together (codebook size).
   static std::shared_ptr<MotionGenerator> load(const std::string& model_dir);
 
-  // Throws std::invalid_argument for a duration outside [min_seconds, max_seconds], bad counts or steps;
-  // moddm::Cancelled when progress returns false. Not for concurrent use of one instance.
+  // Throws std::invalid_argument for a too short or too long timeline, bad counts, steps, tokens or segments;
+  // moddm::Cancelled when progress returns false (progress counts the steps of all windows). Not for concurrent
+  // use of one instance.
   GenerationResult generate(const GenerationRequest& request, const ProgressFn& progress = {}) const;
+
+  // The captions and token counts a request asks for: its segments, or its prompt's clauses sharing its seconds.
+  std::vector<PlannedSegment> plan_segments(const GenerationRequest& request) const;
+  // The sampling windows of a request, as generate() runs them.
+  std::vector<TimelineWindow> plan_windows(const GenerationRequest& request) const;
 
   // The caption as the model reads it.
   Encoded encode_prompt(const std::string& prompt) const;
-  // Tokens for a duration (seconds * fps / frames_per_token, rounded), validated against the model's limits.
+  // Whole tokens for a duration (seconds * fps / frames_per_token, rounded, at least 1); throws
+  // std::invalid_argument for a duration that is not positive or longer than kMaxTimelineSeconds.
   int64_t tokens_for_seconds(double seconds) const;
+  // The context of a request in tokens.
+  int64_t context_tokens(double seconds) const;
+  // Tokens of given motion (raw features at the model's fps) by the tokenizer's search encoding, for a request's
+  // `before` or `after`. A length of part of a token drops its first frames when keep_end (motion to continue:
+  // its end meets the new motion) and its last ones otherwise (motion to lead into).
+  std::vector<int64_t> encode_motion(const Features& raw, bool keep_end, const TokenSearch& search = {}) const;
 
   const Vocabulary& vocabulary() const { return vocabulary_; }
   const DiffusionConfig& config() const { return model_->config(); }

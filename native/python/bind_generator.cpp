@@ -32,24 +32,64 @@ py::list mapping_list(const std::vector<moddm::WordMapping>& mappings) {
   return out;
 }
 
-// The generator with the word mappings of its last prompt (read by `last_word_mappings`).
+// The generator with the word mappings and the timeline of its last generation (read by `last_word_mappings`
+// and `last_plan`).
 struct PyGenerator {
   std::shared_ptr<moddm::MotionGenerator> generator;
   std::vector<moddm::WordMapping> last_mappings;
+  py::object last_plan;  // a dict after the first generation (a null handle needs no GIL at construction)
+  py::object last_tokens;
 };
 
-py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double seconds, std::optional<int64_t> steps,
-                            std::optional<double> guidance, uint64_t seed, int64_t count,
-                            std::optional<double> truncation, std::optional<py::function> progress) {
+moddm::Features features_from(const FloatArray& a, const char* what) {
+  if (a.ndim() != 2)
+    throw std::invalid_argument(std::string(what) + " must be (frames, " + std::to_string(moddm::kFeatureDim) +
+                                ") features, got an array of " + std::to_string(a.ndim()) + " dimensions");
+  moddm::Features f(a.shape(0), a.shape(1));
+  for (py::ssize_t i = 0; i < a.size(); ++i) f.data()[i] = a.data()[i];
+  moddm::validate_features(f);
+  return f;
+}
+
+py::dict plan_dict(const moddm::GenerationResult& r) {
+  py::list segments;
+  for (const auto& s : r.segments) {
+    py::dict d;
+    d["prompt"] = s.prompt;
+    d["first_frame"] = s.first_token * r.frames_per_token;
+    d["frames"] = s.tokens * r.frames_per_token;
+    segments.append(d);
+  }
+  py::dict plan;
+  plan["segments"] = segments;
+  plan["new_frames"] = py::make_tuple(r.new_begin(), r.new_end());
+  plan["before_frames"] = r.before_tokens * r.frames_per_token;
+  plan["after_frames"] = r.after_tokens * r.frames_per_token;
+  plan["tokens"] = r.tokens.size(1);
+  return plan;
+}
+
+py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double seconds,
+                            std::optional<std::vector<std::pair<std::string, double>>> segments,
+                            std::optional<FloatArray> before, std::optional<FloatArray> after, uint64_t seed,
+                            int64_t count, std::optional<int64_t> steps, std::optional<double> guidance,
+                            std::optional<double> truncation, std::optional<double> context,
+                            std::optional<py::function> progress) {
   moddm::GenerationRequest req;
   req.prompt = prompt;
   req.seconds = seconds;
   req.count = count;
+  if (segments)
+    for (const auto& [text, secs] : *segments) req.segments.push_back({text, secs});
   req.sampling = self.generator->default_sampling();
   req.sampling.seed = seed;
   if (steps) req.sampling.steps = *steps;
   if (guidance) req.sampling.guidance = *guidance;
   if (truncation) req.sampling.truncation = *truncation;
+  if (context) req.context_seconds = *context;
+  std::optional<moddm::Features> before_features, after_features;
+  if (before) before_features = features_from(*before, "before");
+  if (after) after_features = features_from(*after, "after");
   moddm::ProgressFn fn;
   if (progress) {
     fn = [cb = *progress](int64_t done, int64_t total, const std::string&) {
@@ -61,9 +101,16 @@ py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double
   moddm::GenerationResult result;
   {
     py::gil_scoped_release release;
+    if (before_features) req.before = self.generator->encode_motion(*before_features, /*keep_end=*/true);
+    if (after_features) req.after = self.generator->encode_motion(*after_features, /*keep_end=*/false);
     result = self.generator->generate(req, fn);
   }
   self.last_mappings = result.word_mappings;
+  self.last_plan = plan_dict(result);
+  auto tokens = result.tokens.contiguous();
+  py::array_t<int64_t> token_array({tokens.size(0), tokens.size(1)});
+  std::memcpy(token_array.mutable_data(), tokens.data_ptr<int64_t>(), size_t(tokens.numel()) * sizeof(int64_t));
+  self.last_tokens = token_array;
   auto f = result.features.contiguous();
   py::array_t<float> out({f.size(0), f.size(1), f.size(2)});
   std::memcpy(out.mutable_data(), f.data_ptr<float>(), size_t(f.numel()) * sizeof(float));
@@ -78,25 +125,28 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
                           "Text-to-motion with a trained model directory (vqvae.json + diffusion.json)")
       .def(py::init([](const std::string& dir) {
              py::gil_scoped_release release;
-             return PyGenerator{moddm::MotionGenerator::load(dir), {}};
+             return PyGenerator{moddm::MotionGenerator::load(dir), {}, {}, {}};
            }),
            py::arg("model_dir"))
-      .def("generate", &generate, py::arg("prompt"), py::arg("seconds"), py::arg("steps") = py::none(),
-           py::arg("guidance") = py::none(), py::arg("seed") = 0, py::arg("count") = 1,
-           py::arg("truncation") = py::none(), py::arg("progress") = py::none(),
-           "Samples `count` motions for `prompt` (\"\" = unconditional): float32 (count, frames, 263) raw features "
-           "at 20 fps. steps: sampling steps (default: all of the model's T; fewer jump with a stride); guidance: "
-           "classifier-free guidance scale (default: the model's default_guidance; 1 = no guidance); truncation: "
-           "keep the top codes up to this cumulative probability (default: the model's default_truncation; 1 = "
-           "off). progress(done, total) returning False raises "
-           "moddm.Cancelled. Durations outside info['limits'] raise ValueError.")
+      .def("generate", &generate, py::arg("prompt") = "", py::kw_only(), py::arg("seconds") = 6.0,
+           py::arg("segments") = py::none(), py::arg("before") = py::none(), py::arg("after") = py::none(),
+           py::arg("seed") = 0, py::arg("count") = 1, py::arg("steps") = py::none(), py::arg("guidance") = py::none(),
+           py::arg("truncation") = py::none(), py::arg("context") = py::none(), py::arg("progress") = py::none(),
+           "Samples `count` motions: float32 (count, frames, 263) raw features at 20 fps of the whole timeline.\n"
+           "prompt: the caption (\"\" = unconditional); clauses joined by then, and then, after that, afterwards, "
+           "before or ';' become segments in that order, sharing `seconds` (the new motion's length, any length "
+           "up to info['limits']['max_seconds']). segments: [(caption, seconds), ...] instead of prompt and "
+           "seconds. before: (frames, 263) features the new motion continues; after: features it leads into "
+           "(in-betweening); both are encoded into tokens, kept, and returned decoded around the new motion "
+           "(last_plan says where). steps: sampling steps (default: all of the model's T); guidance: "
+           "classifier-free guidance scale (default: the model's; 1 = none); truncation: keep the top codes up "
+           "to this cumulative probability (default: the model's; 1 = off); context: seconds of neighbouring "
+           "motion each sampling window sees (default info['limits']['context_seconds']). progress(done, total) "
+           "returning False raises moddm.Cancelled. Bad durations, segments or features raise ValueError.")
       .def(
           "joints",
           [](const PyGenerator&, FloatArray features) {
-            if (features.ndim() != 2) throw std::invalid_argument("features must be (frames, 263)");
-            moddm::Features f(features.shape(0), features.shape(1));
-            for (py::ssize_t i = 0; i < features.size(); ++i) f.data()[i] = features.data()[i];
-            moddm::Joints j = moddm::features_to_joints(f);
+            moddm::Joints j = moddm::features_to_joints(features_from(features, "features"));
             py::array_t<float> out({py::ssize_t(j.rows()), py::ssize_t(moddm::kNumJoints), py::ssize_t(3)});
             for (Eigen::Index i = 0; i < j.size(); ++i) out.mutable_data()[i] = float(j.data()[i]);
             return out;
@@ -121,7 +171,9 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
                                d["codebook_size"] = c.denoiser.num_codes;
                                py::dict limits;
                                limits["min_seconds"] = c.min_seconds();
-                               limits["max_seconds"] = c.max_seconds();
+                               limits["max_seconds"] = moddm::kMaxTimelineSeconds;
+                               limits["window_seconds"] = c.max_seconds();  // longer motion takes several windows
+                               limits["context_seconds"] = moddm::kDefaultContextSeconds;
                                limits["min_tokens"] = c.min_tokens;
                                limits["max_tokens"] = c.denoiser.max_tokens;
                                limits["frames_per_token"] = c.frames_per_token;
@@ -139,6 +191,24 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
             return mapping_list(g.last_mappings);
           },
           "words of the last prompt that were not in the vocabulary: [{'word', 'mapped_to', 'how'}]")
+      .def_property_readonly(
+          "last_plan", [](const PyGenerator& g) { return g.last_plan ? g.last_plan : py::none(); },
+          "the timeline of the last generation: {'segments': [{'prompt', 'first_frame', 'frames'}], 'new_frames': "
+          "(begin, end), 'before_frames', 'after_frames', 'tokens'}")
+      .def_property_readonly(
+          "last_tokens", [](const PyGenerator& g) { return g.last_tokens ? g.last_tokens : py::none(); },
+          "the codes of the last generation's whole timeline: int64 (count, tokens)")
+      .def("clauses", [](const PyGenerator& g, const std::string& prompt, double seconds) {
+        moddm::GenerationRequest req;
+        req.prompt = prompt;
+        req.seconds = seconds;
+        py::list out;
+        for (const auto& s : g.generator->plan_segments(req))
+          out.append(py::make_tuple(s.prompt, double(s.tokens * g.generator->config().frames_per_token) /
+                                                   double(g.generator->config().fps)));
+        return out;
+      }, py::arg("prompt"), py::arg("seconds") = 6.0,
+      "the segments [(caption, seconds)] a prompt is generated as: its clauses in time order sharing `seconds`")
       .def("word_mappings", [](const PyGenerator& g, const std::string& prompt) {
         return mapping_list(g.generator->encode_prompt(prompt).mappings);
       }, py::arg("prompt"), "how the model would read the words of `prompt` it does not know");

@@ -2,7 +2,11 @@
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
+#include <optional>
+
 #include "motion/feature_codec.h"
+#include "motion/ground_placement.h"
+#include "motion/motion_file.h"
 #include "motion/skeleton.h"
 #include "python/module.h"
 
@@ -98,6 +102,38 @@ static RegisterBindings reg([](py::module_& m) {
         return to_float32(mirrored, joints_shape(mirrored));
       },
       py::arg("joints"), "Left-right mirror of joint positions (T, 22, 3) -> (T, 22, 3) float32.");
+  m.def(
+      "splice_motion",
+      [](const InputArray& timeline, std::optional<InputArray> before, std::optional<InputArray> after, int blend) {
+        const NpyArray input = to_npy(timeline);
+        const NpyArray none{{0, kNumJoints, 3}, {}};
+        const NpyArray before_input = before ? to_npy(*before) : none, after_input = after ? to_npy(*after) : none;
+        Joints spliced;
+        {
+          py::gil_scoped_release release;
+          auto read = [](const NpyArray& a) { return a.data.empty() ? Joints(0, 3 * kNumJoints) : joints_from_npy(a); };
+          spliced = splice_motion(joints_from_npy(input), read(before_input), read(after_input), blend);
+        }
+        return to_float32(spliced, joints_shape(spliced));
+      },
+      py::arg("timeline"), py::kw_only(), py::arg("before") = py::none(), py::arg("after") = py::none(),
+      py::arg("blend") = kSpliceBlendFrames,
+      "Generated joints (T, 22, 3) of a whole timeline spliced between the real motion it was generated around: "
+      "`before` and `after` (frames, 22, 3), the joints its first and last frames re-encode, are kept exactly "
+      "except for `blend` frames next to the new motion, which fade into it; the new frames are turned and "
+      "shifted on the ground to continue `before` and lead into `after`. Returns (T, 22, 3) float32.");
+  m.def(
+      "read_motion_features",
+      [](const std::string& path) {
+        Features features;
+        {
+          py::gil_scoped_release release;
+          features = read_motion_file(path).features;
+        }
+        return to_float32(features, {features.rows(), kFeatureDim});
+      },
+      py::arg("path"),
+      "A .npy (features or joints) or .bvh motion file -> raw HumanML3D features (N, 263) float32 at 20 fps.");
 });
 
 }  // namespace moddm::python

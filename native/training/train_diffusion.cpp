@@ -10,6 +10,7 @@
 #include <stdexcept>
 
 #include "training/training_log.h"
+#include "models/diffusion_loss.h"
 #include "models/model_file.h"
 #include "models/torch_runtime.h"
 

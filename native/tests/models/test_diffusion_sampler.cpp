@@ -3,7 +3,7 @@
 #include <ATen/CPUGeneratorImpl.h>
 
 #include "models/denoiser.h"
-#include "models/diffusion_schedule.h"
+#include "models/diffusion_sampler.h"
 #include "models/motion_generator.h"
 
 namespace moddm {
@@ -116,6 +116,95 @@ TEST(DiffusionSampler, CancelsThroughTheProgressCallback) {
   EXPECT_THROW(sample_tokens(sch, predict, 0, L, o), std::invalid_argument);
   o.steps = T + 1;
   EXPECT_THROW(sample_tokens(sch, predict, 1, L, o), std::invalid_argument);
+}
+
+TEST(DiffusionInpainting, EverythingKnownComesBackUnchanged) {
+  MaskAndReplaceSchedule sch(K, T);
+  auto given = target_tokens(2);
+  X0Predictor predict = [&](const torch::Tensor& x_t, int64_t, bool) {
+    EXPECT_TRUE(torch::equal(x_t.narrow(0, 0, 2), given));
+    return torch::randn({x_t.size(0), x_t.size(1), K});
+  };
+  SamplingOptions o;
+  o.seed = 3;
+  auto out = sample_tokens(sch, predict, 2, L, o, {}, {given, torch::ones({2, L}, torch::kBool)});
+  EXPECT_TRUE(torch::equal(out, given));
+}
+
+TEST(DiffusionInpainting, KnownTokensNeverChangeAtAnyStep) {
+  torch::manual_seed(8);
+  MaskAndReplaceSchedule sch(K, T);
+  NoisyPredictor p;
+  auto given = torch::randint(0, K, {L}, torch::kLong);
+  auto keep = torch::zeros({L}, torch::kBool);
+  keep.narrow(0, 0, 3).fill_(true);
+  keep[L - 1] = true;
+  int64_t calls = 0;
+  X0Predictor checked = [&](const torch::Tensor& x_t, int64_t t, bool w) {
+    ++calls;
+    for (int64_t r = 0; r < x_t.size(0); ++r)  // caption and null rows alike
+      EXPECT_TRUE(torch::equal(x_t[r].masked_select(keep), given.masked_select(keep))) << "step " << t;
+    return p(x_t, t, w);
+  };
+  SamplingOptions o;
+  o.guidance = 4.0;
+  o.truncation = 0.9;
+  o.steps = 7;
+  auto out = sample_tokens(sch, checked, 3, L, o, {}, {given, keep});
+  EXPECT_EQ(calls, 7);
+  for (int64_t r = 0; r < 3; ++r) EXPECT_TRUE(torch::equal(out[r].masked_select(keep), given.masked_select(keep)));
+
+  // The free positions are sampled, not fixed; with nothing kept, sampling is exactly as without in-painting.
+  X0Predictor plain = [&](const torch::Tensor& x, int64_t t, bool w) { return p(x, t, w); };
+  o.guidance = 1.0;
+  o.truncation = 1.0;
+  o.steps = 0;
+  auto free = ~keep.expand({3, L});
+  o.seed = 1;
+  auto a = sample_tokens(sch, plain, 3, L, o, {}, {given, keep});
+  o.seed = 2;
+  auto b = sample_tokens(sch, plain, 3, L, o, {}, {given, keep});
+  EXPECT_FALSE(torch::equal(a.masked_select(free), b.masked_select(free)));
+  EXPECT_TRUE(torch::equal(sample_tokens(sch, plain, 3, L, o),
+                           sample_tokens(sch, plain, 3, L, o, {}, {given, torch::zeros({L}, torch::kBool)})));
+}
+
+TEST(DiffusionInpainting, OracleFillsTheGapFromTheGivenTokens) {
+  MaskAndReplaceSchedule sch(K, T);
+  // Each sample is given its first and last two tokens; the oracle reads the first one from x_t at every step
+  // and answers with the sequence it implies, so a gap is filled exactly only if the given tokens are in place
+  // from the first step on.
+  auto first = torch::tensor({2, 5, 9}, torch::kLong);
+  auto truth = (first.unsqueeze(1) + torch::arange(L).unsqueeze(0)).remainder(K);
+  auto keep = torch::zeros({L}, torch::kBool);
+  keep.narrow(0, 0, 2).fill_(true);
+  keep.narrow(0, L - 2, 2).fill_(true);
+  X0Predictor oracle = [&](const torch::Tensor& x_t, int64_t, bool) {
+    auto seen = x_t.select(1, 0);
+    EXPECT_TRUE(torch::equal(seen, first));
+    return sharp_logits((seen.unsqueeze(1) + torch::arange(L).unsqueeze(0)).remainder(K));
+  };
+  for (int64_t steps : {0, 4}) {
+    SamplingOptions o;
+    o.guidance = 1.0;
+    o.steps = steps;
+    auto given = torch::where(keep.expand({3, L}), truth, torch::full({3, L}, K + 7, torch::kLong));  // junk is ignored
+    EXPECT_TRUE(torch::equal(sample_tokens(sch, oracle, 3, L, o, {}, {given, keep.expand({3, L})}), truth))
+        << "steps " << steps;
+  }
+}
+
+TEST(DiffusionInpainting, RefusesKnownTokensThatDoNotFit) {
+  MaskAndReplaceSchedule sch(K, T);
+  X0Predictor predict = [&](const torch::Tensor& x, int64_t, bool) { return torch::zeros({x.size(0), x.size(1), K}); };
+  SamplingOptions o;
+  o.guidance = 1.0;
+  auto keep = torch::ones({L}, torch::kBool);
+  EXPECT_THROW(sample_tokens(sch, predict, 2, L, o, {}, {torch::zeros({L - 1}, torch::kLong), keep.narrow(0, 0, L - 1)}),
+               std::invalid_argument);
+  EXPECT_THROW(sample_tokens(sch, predict, 2, L, o, {}, {torch::zeros({3, L}, torch::kLong), keep}), std::invalid_argument);
+  EXPECT_THROW(sample_tokens(sch, predict, 2, L, o, {}, {torch::full({L}, K, torch::kLong), keep}), std::invalid_argument);
+  EXPECT_THROW(sample_tokens(sch, predict, 2, L, o, {}, {torch::Tensor(), keep}), std::invalid_argument);
 }
 
 DiffusionConfig tiny_config() {

@@ -4,6 +4,8 @@
 
 #include <vector>
 
+#include "models/diffusion_loss.h"
+#include "models/diffusion_sampler.h"
 #include "models/diffusion_schedule.h"
 
 namespace moddm {

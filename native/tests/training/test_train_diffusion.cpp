@@ -116,12 +116,26 @@ TEST(TrainDiffusion, ShortRunLowersTheLossAndWritesAModel) {
   auto out = generator->generate(req);
   EXPECT_EQ(out.features.sizes(), (std::vector<int64_t>{2, 48, kFeatureDim}));
   EXPECT_EQ(out.tokens.size(1), 12);
-  EXPECT_THROW(
-      {
-        req.seconds = 30;
-        generator->generate(req);
-      },
-      std::invalid_argument);
+  // Longer than one window: sampled in windows, each continuing the tokens before it.
+  req.seconds = 30;
+  auto longer = generator->generate(req);
+  EXPECT_EQ(longer.features.sizes(), (std::vector<int64_t>{2, 600, kFeatureDim}));
+  EXPECT_GT(generator->plan_windows(req).size(), 1u);
+  // Continuing given tokens keeps them and appends the new ones.
+  req.seconds = 2.0;
+  req.before = std::vector<int64_t>(out.tokens[0].data_ptr<int64_t>(), out.tokens[0].data_ptr<int64_t>() + 12);
+  auto continued = generator->generate(req);
+  ASSERT_EQ(continued.tokens.size(1), 22);
+  EXPECT_TRUE(torch::equal(continued.tokens.narrow(1, 0, 12), out.tokens.narrow(0, 0, 1).expand({2, 12})));
+  EXPECT_EQ(continued.new_begin(), 48);
+  EXPECT_EQ(continued.new_end(), 88);
+  for (double bad : {1000.0, 0.0, -1.0}) {
+    req.seconds = bad;
+    EXPECT_THROW(generator->generate(req), std::invalid_argument) << bad;
+  }
+  req.before = {generator->tokenizer().codebook_size()};
+  req.seconds = 2.4;
+  EXPECT_THROW(generator->generate(req), std::invalid_argument);
 }
 
 TEST(TrainDiffusion, ResumeContinuesFromTheCheckpoint) {
