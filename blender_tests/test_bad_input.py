@@ -4,7 +4,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
-from harness import Suite, fixture_features  # noqa: E402
+from harness import MODEL_DIR, Suite, fixture_features, have_generator  # noqa: E402
 
 from moddm import generation  # noqa: E402
 from moddm.armature import create_reference_armature  # noqa: E402
@@ -63,8 +63,43 @@ def test_zero_duration():
 
 def test_too_long_duration():
     keyed_rig()
-    bpy.context.scene.moddm.seconds = 60.0
-    expect_report(bpy.ops.moddm.generate, "longer than the model")
+    bpy.context.scene.moddm.seconds = 700.0  # over the model's whole-timeline limit (info['limits'])
+    expect_report(bpy.ops.moddm.generate, "longer than the model's 600 s")
+
+
+def test_too_short_duration():
+    keyed_rig()
+    bpy.context.scene.moddm.seconds = 1.0
+    expect_report(bpy.ops.moddm.generate, "shorter than the model's 2 s")
+
+
+def test_limits_from_model():
+    limits = generation.limits(MODEL_DIR)
+    # Durations over one 9.8 s sampling window are valid (the timeline is sampled in windows); a float
+    # property's 9.8 (9.800000190734863) and the limits themselves pass.
+    for seconds in (limits["window_seconds"] + 5.0, 9.800000190734863, limits["max_seconds"], limits["min_seconds"]):
+        generation.Request("walk", seconds).validate(limits)
+    for seconds, words in ((limits["max_seconds"] + 1.0, "longer"), (limits["min_seconds"] - 0.1, "shorter")):
+        try:
+            generation.Request("walk", seconds).validate(limits)
+        except ModdmError as error:
+            assert words in str(error), error
+        else:
+            raise AssertionError(f"{seconds} s accepted")
+    # Around given motion the new part may be short, but the whole timeline still has its limit.
+    generation.Request("walk", 0.4).validate(limits, context_seconds=5.0)
+    try:
+        generation.Request("walk", 10.0).validate(limits, context_seconds=limits["max_seconds"])
+    except ModdmError as error:
+        assert "with the motion around it" in str(error), error
+    else:
+        raise AssertionError("an over-long timeline accepted")
+    try:
+        generation.Request("", segments=[("walk", 2.0), ("  ", 1.0)]).validate(limits)
+    except ModdmError as error:
+        assert "segment 2 has no caption" in str(error), error
+    else:
+        raise AssertionError("an empty segment accepted")
 
 
 def test_non_armature_target():
@@ -117,7 +152,12 @@ def test_bad_request_values():
 
 
 suite = Suite("test_bad_input")
-for test in (test_empty_prompt, test_zero_duration, test_too_long_duration, test_non_armature_target, test_no_model,
+for test in (test_empty_prompt, test_zero_duration, test_non_armature_target, test_no_model,
              test_rig_without_pelvis, test_missing_module, test_bad_request_values):
     suite.run(test)
+for test in (test_too_long_duration, test_too_short_duration, test_limits_from_model):
+    if have_generator():
+        suite.run(test)
+    else:
+        suite.skip(test, f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")
 suite.finish()

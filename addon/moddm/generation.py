@@ -3,7 +3,7 @@ operators and the batch script call the same functions."""
 import os
 import threading
 from dataclasses import dataclass
-from typing import Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -49,6 +49,21 @@ def _float_or_none(value):
     return None if value is None else float(value)
 
 
+def limits(model_dir):
+    """The model's duration limits (gen.info['limits']): min_seconds, max_seconds (whole timeline),
+    window_seconds (one sampling window), context_seconds, min_tokens, max_tokens, frames_per_token."""
+    return dict(generator(model_dir).info["limits"])
+
+
+def sampling_defaults(model_dir):
+    """The sampling settings the model was tuned with (guidance, truncation)."""
+    return dict(generator(model_dir).info.get("sampling", {}))
+
+
+# Durations are float properties: 9.8 s is stored as 9.800000190734863.
+_TOLERANCE = 1e-4
+
+
 @dataclass
 class Request:
     prompt: str
@@ -58,18 +73,46 @@ class Request:
     steps: int = 100
     seed: int = 0
     truncation: Optional[float] = None  # None: the model's tuned default
+    segments: Optional[List[Tuple[str, float]]] = None  # [(caption, seconds)] instead of prompt and seconds
 
-    def validate(self):
-        """The request with a stripped prompt, or a ModdmError saying what is wrong."""
+    @property
+    def total_seconds(self):
+        return sum(s for _, s in self.segments) if self.segments else self.seconds
+
+    @property
+    def label(self):
+        """A name for what is generated: the prompt, or the segments' captions joined by 'then'."""
+        return self.prompt if not self.segments else ", then ".join(c for c, _ in self.segments)
+
+    def validate(self, limits=None, context_seconds=0.0):
+        """The request with a stripped prompt, or a ModdmError saying what is wrong. limits: the model's
+        (generation.limits); without them only the model itself checks the duration. context_seconds: motion
+        given around the new part (continuing or in-betweening), which counts towards the longest timeline and
+        lets the new part be shorter than the shortest motion."""
         prompt = (self.prompt or "").strip()
-        if not prompt:
+        segments = None
+        if self.segments:
+            segments = []
+            for i, (caption, seconds) in enumerate(self.segments, start=1):
+                caption = (caption or "").strip()
+                if not caption:
+                    raise ModdmError(f"segment {i} has no caption: describe its motion or remove the row")
+                if not seconds > 0.0:
+                    raise ModdmError(f"segment {i} ('{caption}') needs a positive duration (got {seconds} s)")
+                segments.append((caption, float(seconds)))
+        elif not prompt:
             raise ModdmError("the prompt is empty: describe the motion, e.g. 'a person walks forward'")
-        fps = int(native.require("FPS"))
-        max_frames = int(getattr(native.module(), "MAX_FRAMES", 196))
-        if not (self.seconds > 0.0):
-            raise ModdmError(f"the duration must be positive (got {self.seconds} s)")
-        if self.seconds * fps > max_frames + 1e-6:
-            raise ModdmError(f"the duration {self.seconds} s is longer than the model's {max_frames / fps:.1f} s")
+        seconds = sum(s for _, s in segments) if segments else self.seconds
+        if not (seconds > 0.0):
+            raise ModdmError(f"the duration must be positive (got {seconds} s)")
+        if limits is not None:
+            shortest, longest = float(limits["min_seconds"]), float(limits["max_seconds"])
+            if seconds + context_seconds > longest + _TOLERANCE:
+                what = "with the motion around it " if context_seconds > 0.0 else ""
+                raise ModdmError(f"the duration {seconds + context_seconds:.1f} s {what}is longer than the "
+                                 f"model's {longest:g} s")
+            if context_seconds <= 0.0 and seconds < shortest - _TOLERANCE:
+                raise ModdmError(f"the duration {seconds:.2f} s is shorter than the model's {shortest:g} s")
         if self.variations < 1:
             raise ModdmError("ask for at least one variation")
         if self.steps < 1:
@@ -79,22 +122,53 @@ class Request:
         if self.truncation is not None and not 0.0 < self.truncation <= 1.0:
             raise ModdmError(f"the truncation must be in (0, 1] (got {self.truncation})")
         return Request(prompt, float(self.seconds), int(self.variations), _float_or_none(self.guidance),
-                       int(self.steps), int(self.seed), _float_or_none(self.truncation))
+                       int(self.steps), int(self.seed), _float_or_none(self.truncation), segments)
 
 
-def generate(request, model_dir, progress=None):
-    """Features (variations, frames, 263). progress(done, total) -> bool; False cancels (ModdmError)."""
-    request = request.validate()
+def generate(request, model_dir, progress=None, before=None, after=None, plan=None):
+    """Features (variations, frames, 263) of the whole timeline. before / after: (frames, 263) features the new
+    motion continues / leads into. plan: a dict that receives the generator's last_plan. progress(done, total)
+    -> bool; False cancels (ModdmError)."""
     callback = progress if progress is not None else (lambda done, total: True)
     with _generating:
         model = generator(model_dir)
+        context = sum(len(f) for f in (before, after) if f is not None) / float(native.require("FPS"))
+        request = request.validate(dict(model.info["limits"]), context)
+        kwargs = dict(segments=request.segments) if request.segments else dict(seconds=request.seconds)
+        if before is not None:
+            kwargs["before"] = np.ascontiguousarray(before, dtype=np.float32)
+        if after is not None:
+            kwargs["after"] = np.ascontiguousarray(after, dtype=np.float32)
         try:
-            features = model.generate(request.prompt, seconds=request.seconds, steps=request.steps,
+            features = model.generate(request.prompt if not request.segments else "", steps=request.steps,
                                       guidance=request.guidance, seed=request.seed, count=request.variations,
-                                      truncation=request.truncation, progress=callback)
+                                      truncation=request.truncation, progress=callback, **kwargs)
         except (RuntimeError, ValueError) as error:
             raise ModdmError(f"generation failed: {error}") from None
+        if plan is not None:
+            plan.clear()
+            plan.update(model.last_plan)
     return np.asarray(features, dtype=np.float32)
+
+
+def clauses(model_dir, prompt, seconds):
+    """How the model splits a prompt into (caption, seconds) segments, or None while the model is not loaded
+    or busy (the panel must not wait for either)."""
+    model = _generators.get(model_dir)
+    if model is None or not _generating.acquire(blocking=False):
+        return None
+    try:
+        return [(str(c), float(s)) for c, s in model.clauses(prompt, float(seconds))]
+    except (RuntimeError, ValueError):
+        return None
+    finally:
+        _generating.release()
+
+
+def loaded_limits(model_dir):
+    """The model's limits if it is loaded already, else None (for drawing)."""
+    model = _generators.get(model_dir)
+    return None if model is None else dict(model.info["limits"])
 
 
 def word_report(model_dir):
