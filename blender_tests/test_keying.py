@@ -5,8 +5,8 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import MODEL_DIR, Suite, fixture_features, have_generator, native, world_heads  # noqa: E402
-from mathutils import Matrix, Vector  # noqa: E402
+from harness import (MODEL_DIR, Suite, fixture_features, have_generator, mixamo_rig, native,  # noqa: E402
+                     world_heads)
 
 from moddm import contacts, generation  # noqa: E402
 from moddm.armature import create_reference_armature, rest_heads  # noqa: E402
@@ -125,56 +125,8 @@ def test_foot_contacts_pin_planted_feet():
     assert np.linalg.norm(heads - native.to_blender(joints), axis=-1).max() < TOLERANCE
 
 
-def _mixamo_rig(scale=0.01):
-    """A Mixamo-named rig as FBX imports bring it (centimetres, Y-up armature under a 0.01 scale and a 90 degree
-    object rotation), other proportions, an A-pose, other rolls, no toe bones, and an unmapped extra bone
-    between hips and spine."""
-    data = bpy.data.armatures.new("mixamo")
-    obj = bpy.data.objects.new("mixamo", data)
-    bpy.context.scene.collection.objects.link(obj)
-    obj.scale = (scale, scale, scale)
-    obj.rotation_euler = (np.pi / 2, 0.0, 0.0)
-    bpy.context.view_layer.objects.active = obj
-    bpy.ops.object.mode_set(mode='EDIT')
-    rest = rest_heads(skeleton) * 1.15 / scale
-    names = {"pelvis": "Hips", "left_hip": "LeftUpLeg", "right_hip": "RightUpLeg", "spine1": "Spine",
-             "left_knee": "LeftLeg", "right_knee": "RightLeg", "spine2": "Spine1", "left_ankle": "LeftFoot",
-             "right_ankle": "RightFoot", "spine3": "Spine2", "neck": "Neck", "left_collar": "LeftShoulder",
-             "right_collar": "RightShoulder", "head": "Head", "left_shoulder": "LeftArm",
-             "right_shoulder": "RightArm", "left_elbow": "LeftForeArm", "right_elbow": "RightForeArm",
-             "left_wrist": "LeftHand", "right_wrist": "RightHand"}
-    # A-pose: arms raised 45 degrees about the shoulders.
-    for side, sign in (("left", 1), ("right", -1)):
-        pivot = rest[skeleton.joint_names.index(f"{side}_shoulder")].copy()
-        turn = np.array(Matrix.Rotation(sign * np.radians(-45), 3, 'Y'))
-        for part in ("elbow", "wrist"):
-            j = skeleton.joint_names.index(f"{side}_{part}")
-            rest[j] = pivot + turn @ (rest[j] - pivot)
-    rest = rest @ np.array(Matrix.Rotation(np.pi / 2, 3, 'X'))  # world (Z up) -> armature space (Y up)
-    bones = {}
-    for j, joint in enumerate(skeleton.joint_names):
-        if joint not in names:
-            continue
-        bone = data.edit_bones.new("mixamorig:" + names[joint])
-        bone.head = Vector(rest[j])
-        child = skeleton.primary_child(j)
-        tip = rest[child] if child is not None and skeleton.joint_names[child] in names else rest[j] + (0, 8, 0)
-        bone.tail = Vector(tip)
-        bone.roll = 0.3 * j
-        bones[j] = bone
-    extra = data.edit_bones.new("mixamorig:Extra")
-    extra.head, extra.tail = bones[0].head, bones[0].head + Vector((0, 3, 0))
-    extra.parent = bones[0]
-    for j, bone in bones.items():
-        p = skeleton.parents[j]
-        if p >= 0:
-            bone.parent = extra if p == 0 else bones[p]
-    bpy.ops.object.mode_set(mode='OBJECT')
-    return obj
-
-
 def test_retarget_mixamo_rig():
-    obj = _mixamo_rig()
+    obj = mixamo_rig()
     binding, action, joints = key_fixture(obj)
     assert binding.preset == "MIXAMO" and binding.unmapped == ["left_foot", "right_foot"]
     assert "unmapped: left_foot, right_foot" in binding.report()

@@ -4,7 +4,7 @@ import time
 
 import bpy
 
-from . import generation, keying, native, preferences
+from . import editing, generation, keying, native, preferences, readback
 from .armature import create_reference_armature
 from .native import ModdmError
 from .retarget import RigBinding
@@ -17,17 +17,30 @@ def _target(context, settings):
     return RigBinding(obj, settings.rig_preset)
 
 
-def _request(settings):
+def _segments(settings):
+    """The panel's segment rows as [(caption, seconds)], or None when the list is off or empty."""
+    if not settings.use_segments or not len(settings.segments):
+        return None
+    return [(row.caption, row.seconds) for row in settings.segments]
+
+
+def _request(settings, limits=None, context_seconds=0.0, seconds=None):
     guidance = None if settings.model_guidance else settings.guidance
-    return generation.Request(settings.prompt, settings.seconds, settings.variations, guidance,
-                              settings.steps, settings.seed).validate()
+    seconds = settings.seconds if seconds is None else seconds
+    return generation.Request(settings.prompt, seconds, settings.variations, guidance,
+                              settings.steps, settings.seed, segments=_segments(settings)
+                              ).validate(limits, context_seconds)
 
 
 def _key_all(context, binding, request, motions, foot_contacts, match_scene_fps):
     actions = [generation.apply_features(context.scene, binding, features,
-                                         generation.action_name(request.prompt, i, len(motions)),
+                                         generation.action_name(request.label, i, len(motions)),
                                          foot_contacts, match_scene_fps)
                for i, features in enumerate(motions)]
+    return _assign_first(binding, actions)
+
+
+def _assign_first(binding, actions):
     # Each variation assigned in turn; the first one stays on the rig, the rest are kept by fake users.
     binding.object.animation_data.action = actions[0]
     if keying.SLOTTED_ACTIONS:
@@ -36,11 +49,11 @@ def _key_all(context, binding, request, motions, foot_contacts, match_scene_fps)
 
 
 class GenerationJob:
-    """Runs the native generation on a worker thread; touches no bpy data."""
+    """Runs `work(progress)` (native generation) on a worker thread; touches no bpy data."""
 
-    def __init__(self, request, model_dir):
-        self.request, self.model_dir = request, model_dir
-        self.done_steps, self.total_steps = 0, request.steps
+    def __init__(self, work, total_steps):
+        self.work = work
+        self.done_steps, self.total_steps = 0, total_steps
         self.cancelled = False
         self.result, self.error = None, None
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -51,56 +64,53 @@ class GenerationJob:
 
     def _run(self):
         try:
-            self.result = generation.generate(self.request, self.model_dir, self._progress)
+            self.result = self.work(self._progress)
         except ModdmError as error:
             self.error = str(error)
 
 
-class MODDM_OT_generate(bpy.types.Operator):
-    """Generate motion from the prompt and key it onto the target armature as a new action"""
-    bl_idname = "moddm.generate"
-    bl_label = "Generate"
+class _BackgroundGeneration:
+    """What the generating operators share: run synchronously from scripts and in background mode (progress
+    printed), or as a modal job with progress in the status bar and the panel, Esc to cancel, one undo step.
+    Subclasses give _prepare(context) -> (work(progress) -> result, total steps, state) with every bpy read done
+    there, and _apply(context, result, state) -> report text, which keys the result."""
     bl_options = {'REGISTER', 'UNDO'}
 
     def _prepare(self, context):
-        settings = context.scene.moddm
-        request = _request(settings)
-        binding = _target(context, settings)
-        model_dir = generation.resolve_model_dir(preferences.model_dir(context))
-        native.require("Generator")
-        return settings, request, binding, model_dir
+        raise NotImplementedError
+
+    def _apply(self, context, result, state):
+        raise NotImplementedError
 
     def execute(self, context):
         """Synchronous (scripts, background mode): progress printed to the console."""
+        started = time.perf_counter()
         try:
-            settings, request, binding, model_dir = self._prepare(context)
-            started = time.perf_counter()
+            work, _, state = self._prepare(context)
 
             def progress(done, total):
                 print(f"moddm: step {done}/{total}", flush=True)
                 return True
-            motions = generation.generate(request, model_dir, progress)
-            actions = _key_all(context, binding, request, motions, settings.foot_contacts, settings.match_scene_fps)
+            report = self._apply(context, work(progress), state)
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, "; ".join(filter(None, (
-            f"{len(actions)} action(s) '{actions[0].name}' in {time.perf_counter() - started:.1f} s",
-            binding.report(), generation.word_report(model_dir)))))
+        self.report({'INFO'}, f"{report} ({time.perf_counter() - started:.1f} s)")
         return {'FINISHED'}
 
     def invoke(self, context, _event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
-        try:
-            self._settings, request, _, model_dir = self._prepare(context)
-        except ModdmError as error:
-            self.report({'ERROR'}, str(error))
-            return {'CANCELLED'}
+        self._settings = context.scene.moddm
         if self._settings.running:
             self.report({'WARNING'}, "a generation is already running")
             return {'CANCELLED'}
-        self._job = GenerationJob(request, model_dir)
+        try:
+            work, total, self._state = self._prepare(context)
+        except ModdmError as error:
+            self.report({'ERROR'}, str(error))
+            return {'CANCELLED'}
+        self._job = GenerationJob(work, total)
         self._settings.running, self._settings.progress, self._settings.status = True, 0.0, "loading model"
         self._job.thread.start()
         wm = context.window_manager
@@ -142,14 +152,192 @@ class MODDM_OT_generate(bpy.types.Operator):
             self.report({'WARNING'} if job.cancelled else {'ERROR'}, job.error)
             return {'CANCELLED'}
         try:
-            binding = _target(context, self._settings)  # bound again: the rig may have changed meanwhile
-            actions = _key_all(context, binding, job.request, job.result,
-                               self._settings.foot_contacts, self._settings.match_scene_fps)
+            report = self._apply(context, job.result, self._state)
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, "; ".join(filter(None, (f"{len(actions)} action(s) '{actions[0].name}'", binding.report(),
-                                                       generation.word_report(job.model_dir)))))
+        self.report({'INFO'}, report)
+        return {'FINISHED'}
+
+
+def _model_dir(context):
+    model_dir = generation.resolve_model_dir(preferences.model_dir(context))
+    native.require("Generator")
+    return model_dir
+
+
+class MODDM_OT_generate(_BackgroundGeneration, bpy.types.Operator):
+    """Generate motion from the prompt and key it onto the target armature as a new action"""
+    bl_idname = "moddm.generate"
+    bl_label = "Generate"
+
+    def _prepare(self, context):
+        settings = context.scene.moddm
+        _request(settings)  # the prompt and values checked before the model loads
+        binding = _target(context, settings)
+        model_dir = _model_dir(context)
+        request = _request(settings, generation.limits(model_dir))
+        return (lambda progress: generation.generate(request, model_dir, progress)), request.steps, \
+            (request, model_dir)
+
+    def _apply(self, context, motions, state):
+        request, model_dir = state
+        settings = context.scene.moddm
+        binding = _target(context, settings)  # bound again: the rig may have changed meanwhile
+        actions = _key_all(context, binding, request, motions, settings.foot_contacts, settings.match_scene_fps)
+        return "; ".join(filter(None, (f"{len(actions)} action(s) '{actions[0].name}'", binding.report(),
+                                       generation.word_report(model_dir))))
+
+
+class _EditOperator(_BackgroundGeneration):
+    """An edit of the motion on the target rig: the real motion is read back, the new part generated around it,
+    and the spliced whole keyed as a new action from the original's first frame; the rig's actions are kept."""
+    suffix = ""
+
+    def _edit(self, context, settings, binding, seconds):
+        """The editing.Edit to generate (reads the rig; raises ModdmError)."""
+        raise NotImplementedError
+
+    def _prepare(self, context):
+        settings = context.scene.moddm
+        request = _request(settings)  # the prompt and values checked before anything is read or loaded
+        binding = _target(context, settings)
+        edit = self._edit(context, settings, binding, request.total_seconds)
+        model_dir = _model_dir(context)
+        request = _request(settings, generation.limits(model_dir), edit.context_seconds, edit.seconds)
+        state = (request, model_dir, edit, binding.object.name)
+        return (lambda progress: editing.run(edit, request, model_dir, progress)), request.steps, state
+
+    def _apply(self, context, result, state):
+        request, model_dir, edit, rig_name = state
+        settings = context.scene.moddm
+        obj = bpy.data.objects.get(rig_name)
+        if obj is None:
+            raise ModdmError(f"armature '{rig_name}' was removed while generating")
+        binding = RigBinding(obj, settings.rig_preset)
+        features, plan = result
+        label = " ".join(request.label.split())[:60 - len(self.suffix)]
+        actions = []
+        for i, motion in enumerate(features):
+            joints = editing.splice(edit, motion, plan, binding.skeleton, settings.foot_contacts)
+            name = generation.action_name(f"{label} {self.suffix}", i, len(features))
+            actions.append(keying.key_joints(context.scene, binding, joints, name, binding.skeleton.fps,
+                                             frame_start=edit.first_frame, match_scene_fps=settings.match_scene_fps))
+        _assign_first(binding, actions)
+        begin, end = plan["new_frames"]
+        return "; ".join(filter(None, (
+            f"{len(actions)} action(s) '{actions[0].name}': {end - begin} new frames after {begin} kept",
+            binding.report(), generation.word_report(model_dir))))
+
+
+def _scene_to_motion(motion, frame):
+    """Index in a read-back motion (20 fps) of a scene frame."""
+    return int(round((frame - motion.first_frame) * motion.fps / motion.scene_fps))
+
+
+def _check_frames(action, first, last, strict):
+    lo, hi = readback.action_frames(action)
+    if first > last or (strict and first == last):
+        raise ModdmError(f"frames {first}-{last}: the first frame must come before the last")
+    if first < lo or last > hi:
+        raise ModdmError(f"frames {first}-{last} are outside action '{action.name}' (frames {lo}-{hi})")
+
+
+class MODDM_OT_continue_action(_EditOperator, bpy.types.Operator):
+    """Continue the target rig's current action with the prompt for the panel's duration, as a new action"""
+    bl_idname = "moddm.continue_action"
+    bl_label = "Continue action"
+    suffix = "(continued)"
+
+    def _edit(self, context, settings, binding, seconds):
+        action = readback.current_action(binding.object)
+        motion = readback.read_action(context.scene, binding, action)
+        before = editing.check_part(motion.joints, f"action '{action.name}'")
+        if before is None:
+            raise ModdmError(f"action '{action.name}' has no frames to continue")
+        return editing.Edit(before, None, seconds, motion.first_frame, action.name)
+
+
+class MODDM_OT_fill_gap(_EditOperator, bpy.types.Operator):
+    """Generate the prompt's motion for the panel's duration between two actions (or between two frames of the
+    current action), as a new action holding both sides"""
+    bl_idname = "moddm.fill_gap"
+    bl_label = "Fill gap"
+    suffix = "(in-between)"
+
+    def _edit(self, context, settings, binding, seconds):
+        scene = context.scene
+        if settings.gap_mode == 'ACTIONS':
+            first, second = settings.gap_from, settings.gap_to
+            if first is None or second is None:
+                raise ModdmError("choose the action before the gap and the action after it in the panel")
+            a = readback.read_action(scene, binding, first)
+            b = readback.read_action(scene, binding, second)
+            before = editing.check_part(a.joints, f"action '{first.name}'")
+            after = editing.check_part(b.joints, f"action '{second.name}'")
+            if before is None or after is None:
+                raise ModdmError(f"actions '{first.name}' and '{second.name}' both need frames")
+            return editing.Edit(before, after, seconds, a.first_frame, first.name)
+        action = readback.current_action(binding.object)
+        _check_frames(action, settings.range_start, settings.range_end, strict=True)
+        motion = readback.read_action(scene, binding, action)
+        cut_a = _scene_to_motion(motion, settings.range_start) + 1
+        cut_b = min(_scene_to_motion(motion, settings.range_end), len(motion.joints) - 1)
+        before = editing.check_part(motion.joints[:cut_a], f"the part up to frame {settings.range_start}")
+        after = editing.check_part(motion.joints[cut_b:], f"the part from frame {settings.range_end}")
+        return editing.Edit(before, after, seconds, motion.first_frame, action.name)
+
+
+class MODDM_OT_regenerate_range(_EditOperator, bpy.types.Operator):
+    """Regenerate frames From..To of the current action from the prompt, keeping the frames outside them, as a
+    new action"""
+    bl_idname = "moddm.regenerate_range"
+    bl_label = "Regenerate frames"
+    suffix = "(regenerated)"
+
+    def _edit(self, context, settings, binding, seconds):
+        action = readback.current_action(binding.object)
+        _check_frames(action, settings.range_start, settings.range_end, strict=False)
+        motion = readback.read_action(context.scene, binding, action)
+        first = _scene_to_motion(motion, settings.range_start)
+        last = min(_scene_to_motion(motion, settings.range_end), len(motion.joints) - 1)
+        before = editing.check_part(motion.joints[:first], f"the part before frame {settings.range_start}")
+        after = editing.check_part(motion.joints[last + 1:], f"the part after frame {settings.range_end}")
+        frames = last - first + 1
+        return editing.Edit(before, after, frames / motion.fps, motion.first_frame, action.name, new_frames=frames)
+
+
+class MODDM_OT_segment_add(bpy.types.Operator):
+    """Add a segment (caption and seconds) after the selected one"""
+    bl_idname = "moddm.segment_add"
+    bl_label = "Add segment"
+    bl_options = {'REGISTER', 'UNDO', 'INTERNAL'}
+
+    def execute(self, context):
+        settings = context.scene.moddm
+        row = settings.segments.add()
+        row.caption, row.seconds = (settings.prompt if not len(settings.segments) > 1 else ""), 3.0
+        index = min(settings.segments_index + 1, len(settings.segments) - 1) if len(settings.segments) > 1 else 0
+        settings.segments.move(len(settings.segments) - 1, index)
+        settings.segments_index = index
+        settings.use_segments = True
+        return {'FINISHED'}
+
+
+class MODDM_OT_segment_remove(bpy.types.Operator):
+    """Remove the selected segment"""
+    bl_idname = "moddm.segment_remove"
+    bl_label = "Remove segment"
+    bl_options = {'REGISTER', 'UNDO', 'INTERNAL'}
+
+    @classmethod
+    def poll(cls, context):
+        return len(context.scene.moddm.segments) > 0
+
+    def execute(self, context):
+        settings = context.scene.moddm
+        settings.segments.remove(settings.segments_index)
+        settings.segments_index = max(0, min(settings.segments_index, len(settings.segments) - 1))
         return {'FINISHED'}
 
 
@@ -175,4 +363,5 @@ class MODDM_OT_create_reference_armature(bpy.types.Operator):
         return {'FINISHED'}
 
 
-classes = (MODDM_OT_generate, MODDM_OT_create_reference_armature)
+classes = (MODDM_OT_generate, MODDM_OT_continue_action, MODDM_OT_fill_gap, MODDM_OT_regenerate_range,
+           MODDM_OT_segment_add, MODDM_OT_segment_remove, MODDM_OT_create_reference_armature)

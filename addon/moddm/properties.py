@@ -1,6 +1,7 @@
 """Generation settings, stored on the Scene (saved with the .blend)."""
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty, StringProperty
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
+                       StringProperty)
 
 from .retarget import PRESETS
 
@@ -9,10 +10,17 @@ def _is_armature(_self, obj):
     return obj.type == 'ARMATURE'
 
 
+class MODDM_PG_segment(bpy.types.PropertyGroup):
+    caption: StringProperty(name="Caption", description="What the character does in this segment",
+                            default="a person walks forward")
+    seconds: FloatProperty(name="Seconds", description="Length of this segment", default=3.0, min=0.0,
+                           soft_max=30.0, step=10, precision=1, unit='TIME_ABSOLUTE')
+
+
 class MODDM_PG_settings(bpy.types.PropertyGroup):
     prompt: StringProperty(name="Prompt", description="What the character does", default="a person walks forward")
     seconds: FloatProperty(name="Duration", description="Length of the motion", default=4.0, min=0.0,
-                           soft_min=2.0, soft_max=9.8, unit='TIME_ABSOLUTE')
+                           unit='TIME_ABSOLUTE')  # the model's limits are checked on use (gen.info)
     variations: IntProperty(name="Variations", description="Motions to generate (one action each)",
                             default=1, min=1, max=16)
     model_guidance: BoolProperty(name="Model's guidance", default=True,
@@ -30,12 +38,23 @@ class MODDM_PG_settings(bpy.types.PropertyGroup):
     match_scene_fps: BoolProperty(name="Set scene to 20 fps", default=True,
                                   description="Key one frame per motion frame at 20 fps; off: resample "
                                               "the motion to the scene's frame rate")
+    segments: CollectionProperty(type=MODDM_PG_segment)
+    segments_index: IntProperty(default=0, min=0)
+    use_segments: BoolProperty(name="Use segments", default=True,
+                               description="Generate the listed segments in order instead of the prompt")
+    gap_mode: EnumProperty(name="Gap", default='ACTIONS', items=(
+        ('ACTIONS', "Actions", "Between the end of one action and the start of another"),
+        ('FRAMES', "Frames", "Between two frames of the current action")))
+    gap_from: PointerProperty(name="From", type=bpy.types.Action, description="The action before the gap")
+    gap_to: PointerProperty(name="To", type=bpy.types.Action, description="The action after the gap")
+    range_start: IntProperty(name="From", default=1, description="First frame (scene frames) of the range")
+    range_end: IntProperty(name="To", default=40, description="Last frame (scene frames) of the range")
     running: BoolProperty(default=False, options={'SKIP_SAVE'})
     progress: FloatProperty(default=0.0, min=0.0, max=1.0, subtype='FACTOR', options={'SKIP_SAVE'})
     status: StringProperty(default="", options={'SKIP_SAVE'})
 
 
-classes = (MODDM_PG_settings,)
+classes = (MODDM_PG_segment, MODDM_PG_settings)
 
 
 def register():
