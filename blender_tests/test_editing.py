@@ -3,6 +3,7 @@ actions that keep the original frames and leave the user's actions alone; undo; 
 import os
 import sys
 import time
+from types import SimpleNamespace
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
@@ -205,6 +206,67 @@ def test_segments_and_long_durations():
         [("a person walks forward", 3.0), ("a person waves", 3.0)]
 
 
+class Layout:
+    """Stands in for a panel's layout headless (no window draws there): every prop and operator it is given
+    must exist; labels are collected."""
+
+    def __init__(self, labels):
+        self.labels, self.enabled, self.scale_y = labels, True, 1.0
+
+    def _child(self, *_args, **_kwargs):
+        return Layout(self.labels)
+    row = column = box = split = _child
+
+    def prop(self, data, name, **_kwargs):
+        assert name in data.bl_rna.properties, f"no property '{name}' on {data}"
+
+    def operator(self, idname, **kwargs):
+        category, name = idname.split(".")
+        assert hasattr(getattr(bpy.ops, category), name) and getattr(getattr(bpy.ops, category), name).poll
+        self.labels.append(kwargs.get("text") or getattr(getattr(bpy.ops, category), name).get_rna_type().name)
+
+    def label(self, text="", **_kwargs):
+        self.labels.append(text)
+
+    def template_list(self, list_type, _list_id, data, collection, active_data, active, **_kwargs):
+        assert hasattr(bpy.types, list_type) and collection in data.bl_rna.properties
+        assert active in active_data.bl_rna.properties
+
+    def separator(self, **_kwargs):
+        pass
+
+
+def test_panel_draws():
+    from moddm import panel
+    obj = create_reference_armature(bpy.context)
+    settings = settings_for(obj, "a person walks forward, then waves with the right hand", 6.0)
+    generation.limits(MODEL_DIR)  # loaded, so the clause hint shows
+    labels = []
+    for cls in panel.classes[1:]:
+        for mode in ('ACTIONS', 'FRAMES'):
+            settings.gap_mode = mode
+            drawn = SimpleNamespace(layout=Layout(labels))
+            if hasattr(cls, "draw_header"):
+                cls.draw_header(drawn, bpy.context)
+            cls.draw(drawn, bpy.context)
+    assert "1. a person walks forward (3.0 s)" in labels and "2. a person waves with the right hand (3.0 s)" in labels
+    for label in ("Continue action", "Fill gap", "Regenerate frames", "No action on the rig"):
+        assert label in labels, labels
+    # Sidebar width (about 32 characters at the default size) for the texts that are not names.
+    fixed = [t for t in labels if t and not t[0].isdigit()]
+    assert max(len(t) for t in fixed) <= 28, fixed
+    settings.seconds = 700.0
+    labels.clear()
+    panel.MODDM_PT_generate.draw(SimpleNamespace(layout=Layout(labels)), bpy.context)
+    assert "Model: 2-600 s" in labels, labels
+    row = settings.segments.add()
+    row.caption, row.seconds = "a person bows", 2.5
+    panel.MODDM_UL_segments.draw_item(None, bpy.context, Layout(labels), settings, row, 0, settings, "segments_index")
+    settings.use_segments = True
+    panel.MODDM_PT_generate.draw(SimpleNamespace(layout=Layout(labels)), bpy.context)
+    assert "1 segment, 2.5 s" in labels, labels
+
+
 def expect_error(operator, words):
     actions = sorted(a.name for a in bpy.data.actions)
     try:
@@ -240,7 +302,7 @@ suite = Suite("test_editing")
 for test in (test_readback_round_trip, test_readback_mixamo_rig):
     suite.run(test)
 for test in (test_continue_reference_armature, test_continue_mixamo_rig, test_regenerate_range_keeps_outside_frames,
-             test_fill_gap_between_actions, test_segments_and_long_durations, test_bad_ranges):
+             test_fill_gap_between_actions, test_segments_and_long_durations, test_bad_ranges, test_panel_draws):
     if have_generator():
         suite.run(test)
     else:

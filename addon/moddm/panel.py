@@ -1,5 +1,26 @@
-"""The moddm tab in the 3D view's sidebar."""
+"""The moddm tab in the 3D view's sidebar: generation, the segment list, and editing the motion on the rig."""
 import bpy
+
+from . import generation, preferences, readback
+
+
+def _model_dir(context):
+    try:
+        return generation.resolve_model_dir(preferences.model_dir(context))
+    except generation.ModdmError:
+        return None
+
+
+def _segments_on(settings):
+    return settings.use_segments and len(settings.segments) > 0
+
+
+def _draw_progress(layout, settings):
+    if hasattr(layout, "progress"):  # Blender 4.0+
+        layout.progress(factor=settings.progress, text=settings.status)
+    else:
+        layout.prop(settings, "progress", text=settings.status or "Generating")
+    layout.label(text="Esc cancels")
 
 
 class MODDM_PT_generate(bpy.types.Panel):
@@ -12,9 +33,29 @@ class MODDM_PT_generate(bpy.types.Panel):
     def draw(self, context):
         settings = context.scene.moddm
         layout = self.layout
-        layout.prop(settings, "prompt", text="")
+        segments = _segments_on(settings)
+        model_dir = _model_dir(context)
         column = layout.column(align=True)
-        column.prop(settings, "seconds")
+        column.enabled = not segments
+        column.prop(settings, "prompt", text="")
+        if not segments and model_dir is not None:
+            parts = generation.clauses(model_dir, settings.prompt, settings.seconds)
+            if parts and len(parts) > 1:  # how a chained prompt is generated, clause by clause
+                hint = layout.column(align=True)
+                hint.scale_y = 0.7
+                for i, (caption, seconds) in enumerate(parts, start=1):
+                    hint.label(text=f"{i}. {caption} ({seconds:.1f} s)", icon='BLANK1' if i > 1 else 'INFO')
+        column = layout.column(align=True)
+        if segments:
+            total = sum(row.seconds for row in settings.segments)
+            count = len(settings.segments)
+            column.label(text=f"{count} segment{'s' if count != 1 else ''}, {total:.1f} s", icon='SEQ_STRIP_DUPLICATE')
+        else:
+            column.prop(settings, "seconds")
+        limits = generation.loaded_limits(model_dir) if model_dir is not None else None
+        total = sum(row.seconds for row in settings.segments) if segments else settings.seconds
+        if limits is not None and not (limits["min_seconds"] - 1e-4 <= total <= limits["max_seconds"] + 1e-4):
+            column.label(text=f"Model: {limits['min_seconds']:g}-{limits['max_seconds']:g} s", icon='ERROR')
         column.prop(settings, "variations")
         column.prop(settings, "model_guidance")
         if not settings.model_guidance:
@@ -26,14 +67,87 @@ class MODDM_PT_generate(bpy.types.Panel):
         layout.prop(settings, "foot_contacts")
         layout.prop(settings, "match_scene_fps")
         if settings.running:
-            if hasattr(layout, "progress"):  # Blender 4.0+
-                layout.progress(factor=settings.progress, text=settings.status)
-            else:
-                layout.prop(settings, "progress", text=settings.status or "Generating")
-            layout.label(text="Esc cancels")
+            _draw_progress(layout, settings)
         else:
             layout.operator("moddm.generate", icon='PLAY')
         layout.operator("moddm.create_reference_armature", icon='ARMATURE_DATA')
 
 
-classes = (MODDM_PT_generate,)
+class MODDM_UL_segments(bpy.types.UIList):
+    """One row per segment: caption, seconds."""
+
+    def draw_item(self, _context, layout, _data, item, _icon, _active_data, _active_property, _index=0, _flt_flag=0):
+        split = layout.split(factor=0.7, align=True)
+        split.prop(item, "caption", text="", emboss=False)
+        split.prop(item, "seconds", text="")
+
+
+class MODDM_PT_segments(bpy.types.Panel):
+    """Exact control over a chained motion: each row is generated in turn for its seconds"""
+    bl_label = "Segments"
+    bl_idname = "MODDM_PT_segments"
+    bl_parent_id = "MODDM_PT_generate"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "moddm"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.moddm, "use_segments", text="")
+
+    def draw(self, context):
+        settings = context.scene.moddm
+        layout = self.layout
+        row = layout.row()
+        row.enabled = settings.use_segments
+        row.template_list("MODDM_UL_segments", "", settings, "segments", settings, "segments_index", rows=3)
+        buttons = row.column(align=True)
+        buttons.operator("moddm.segment_add", icon='ADD', text="")
+        buttons.operator("moddm.segment_remove", icon='REMOVE', text="")
+        if not len(settings.segments):
+            layout.label(text="Empty: the prompt is used", icon='INFO')
+
+
+class MODDM_PT_edit(bpy.types.Panel):
+    """Continue, in-between or regenerate the rig's motion with the prompt; each makes a new action"""
+    bl_label = "Edit motion"
+    bl_idname = "MODDM_PT_edit"
+    bl_parent_id = "MODDM_PT_generate"
+    bl_space_type = 'VIEW_3D'
+    bl_region_type = 'UI'
+    bl_category = "moddm"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        settings = context.scene.moddm
+        layout = self.layout
+        layout.enabled = not settings.running
+        obj = settings.target or context.active_object
+        data = obj.animation_data if obj is not None and obj.type == 'ARMATURE' else None
+        action = data.action if data is not None else None
+        if action is not None:
+            first, last = readback.action_frames(action)
+            layout.label(text=f"{action.name} ({first}-{last})", icon='ACTION')
+        else:
+            layout.label(text="No action on the rig", icon='INFO')
+        layout.operator("moddm.continue_action", icon='FORWARD')
+
+        box = layout.box()
+        box.row().prop(settings, "gap_mode", expand=True)
+        column = box.column(align=True)
+        if settings.gap_mode == 'ACTIONS':
+            column.prop(settings, "gap_from", text="From")
+            column.prop(settings, "gap_to", text="To")
+        else:
+            column.prop(settings, "range_start", text="After frame")
+            column.prop(settings, "range_end", text="Before frame")
+        box.operator("moddm.fill_gap", icon='ARROW_LEFTRIGHT')
+
+        box = layout.box()
+        column = box.column(align=True)
+        column.prop(settings, "range_start", text="From frame")
+        column.prop(settings, "range_end", text="To frame")
+        box.operator("moddm.regenerate_range", icon='FILE_REFRESH')
+
+
+classes = (MODDM_UL_segments, MODDM_PT_generate, MODDM_PT_segments, MODDM_PT_edit)
