@@ -24,7 +24,7 @@ def test_three_prompts_one_invalid():
     with open(prompts, "w") as f:
         f.write("prompt,seconds,seed\n"
                 "a person walks forward,3.2,1\n"
-                "a person waves with the right hand,60,2\n"
+                "a person waves with the right hand,700,2\n"  # over the model's 600 s
                 "a person jumps up,2.4,3\n")
     out = os.path.join(folder, "out")
     result = run_batch("--prompts", prompts, "--out", out, "--format", "bvh", "--steps", "10", "--model", MODEL_DIR)

@@ -40,7 +40,8 @@ def settings_for(obj, prompt="a person waves with the right hand", seconds=2.0):
     settings = bpy.context.scene.moddm
     settings.target, settings.prompt, settings.seconds = obj, prompt, seconds
     settings.steps, settings.seed, settings.variations = 10, 1, 1
-    settings.use_segments = False
+    settings.segments.clear()  # the scene's settings outlive harness.reset()
+    settings.use_segments, settings.gap_from, settings.gap_to = False, None, None
     preferences.model_dir = MODEL_DIR
     return settings
 

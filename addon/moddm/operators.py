@@ -160,6 +160,10 @@ class _BackgroundGeneration:
         return {'FINISHED'}
 
 
+# Limits are checked here only once the model is loaded (loading it would block the interface); the worker's
+# generation.generate checks them in any case.
+
+
 def _model_dir(context):
     model_dir = generation.resolve_model_dir(preferences.model_dir(context))
     native.require("Generator")
@@ -176,7 +180,7 @@ class MODDM_OT_generate(_BackgroundGeneration, bpy.types.Operator):
         _request(settings)  # the prompt and values checked before the model loads
         binding = _target(context, settings)
         model_dir = _model_dir(context)
-        request = _request(settings, generation.limits(model_dir))
+        request = _request(settings, generation.loaded_limits(model_dir))
         return (lambda progress: generation.generate(request, model_dir, progress)), request.steps, \
             (request, model_dir)
 
@@ -204,7 +208,7 @@ class _EditOperator(_BackgroundGeneration):
         binding = _target(context, settings)
         edit = self._edit(context, settings, binding, request.total_seconds)
         model_dir = _model_dir(context)
-        request = _request(settings, generation.limits(model_dir), edit.context_seconds, edit.seconds)
+        request = _request(settings, generation.loaded_limits(model_dir), edit.context_seconds, edit.seconds)
         state = (request, model_dir, edit, binding.object.name)
         return (lambda progress: editing.run(edit, request, model_dir, progress)), request.steps, state
 
