@@ -166,6 +166,13 @@ def test_regenerate_range_keeps_outside_frames():
           f"{error[90 + BLEND:].max() * 1000:.3f} mm, regenerated part differs by up to {inside.max():.2f} m")
     assert error[:40 - BLEND].max() < TOLERANCE and error[90 + BLEND:].max() < TOLERANCE
     assert inside.max() > 0.05  # it really is new motion
+    # A range from the action's first frame has kept motion after it only; the duration is not used.
+    obj.animation_data.action = original
+    settings.range_start, settings.range_end, settings.seconds = 1, 50, 0.0
+    run(bpy.ops.moddm.regenerate_range)
+    after = readback.read_action(bpy.context.scene, binding).joints
+    error = frame_errors(after, before)
+    assert len(after) == len(before) and error[50 + BLEND:].max() < TOLERANCE and error[:50].max() > 0.05
 
 
 def test_fill_gap_between_actions():

@@ -197,6 +197,7 @@ class _EditOperator(_BackgroundGeneration):
     """An edit of the motion on the target rig: the real motion is read back, the new part generated around it,
     and the spliced whole keyed as a new action from the original's first frame; the rig's actions are kept."""
     suffix = ""
+    uses_duration = True  # False: the new part's length comes from the edit (a frame range)
 
     def _edit(self, context, settings, binding, seconds):
         """The editing.Edit to generate (reads the rig; raises ModdmError)."""
@@ -204,7 +205,8 @@ class _EditOperator(_BackgroundGeneration):
 
     def _prepare(self, context):
         settings = context.scene.moddm
-        request = _request(settings)  # the prompt and values checked before anything is read or loaded
+        # The prompt and values checked before anything is read or loaded.
+        request = _request(settings, seconds=None if self.uses_duration else 1.0)
         binding = _target(context, settings)
         edit = self._edit(context, settings, binding, request.total_seconds)
         model_dir = _model_dir(context)
@@ -298,6 +300,7 @@ class MODDM_OT_regenerate_range(_EditOperator, bpy.types.Operator):
     bl_idname = "moddm.regenerate_range"
     bl_label = "Regenerate frames"
     suffix = "(regenerated)"
+    uses_duration = False
 
     def _edit(self, context, settings, binding, seconds):
         action = readback.current_action(binding.object)
