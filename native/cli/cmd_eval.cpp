@@ -78,7 +78,7 @@ int run(const std::vector<std::string>& argv) {
 
 moddm::cli::RegisterCommand reg("eval",
                                 "evaluate a model: --data DIR --model MODEL_DIR --evaluator EVAL_DIR [--json out.json] "
-                                "[--repeats 20] [--rows real,recon,moddm,noguide,t200,t50,fast25] "
+                                "[--repeats 20] [--rows real,recon,moddm,noguide,t200,t50,fast25,continued] "
                                 "[--guidance-sweep 1,2,3,4,5,6] [--texts N] [--mm-texts N]",
                                 run);
 

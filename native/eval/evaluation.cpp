@@ -134,11 +134,16 @@ class RowScorer {
 };
 
 // A generated row's sampling settings and the model that serves it.
+constexpr double kContinuedSeconds = 2.0;
+
 struct GeneratedRow {
   MetricRow row;
   std::shared_ptr<MotionGenerator> generator;
   SamplingOptions sampling;
   bool multimodality = false;
+  // Each motion continues the first kContinuedSeconds of another test item's real motion and is scored on its new
+  // frames only: does in-painting after given motion still follow the caption?
+  bool continued = false;
   double cost() const {  // relative cost per motion: denoiser steps, doubled by the guidance's null pass
     int64_t steps = sampling.steps > 0 ? sampling.steps : generator->schedule().steps();
     return static_cast<double>(steps) * (sampling.guidance == 1.0 ? 1.0 : 2.0);
@@ -273,8 +278,10 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
   if (o.mm_texts > 0 && o.mm_generations < o.mm_pairs)
     throw std::invalid_argument("--mm-generations must be at least --mm-pairs");
   for (const std::string& r : o.rows)
-    if (r != "real" && r != "recon" && r != "moddm" && r != "noguide" && r != "t200" && r != "t50" && r != "fast25")
-      throw std::invalid_argument("unknown row '" + r + "'; rows are real, recon, moddm, noguide, t200, t50, fast25");
+    if (r != "real" && r != "recon" && r != "moddm" && r != "noguide" && r != "t200" && r != "t50" && r != "fast25" &&
+        r != "continued")
+      throw std::invalid_argument("unknown row '" + r +
+                                  "'; rows are real, recon, moddm, noguide, t200, t50, fast25, continued");
   configure_torch_threads(o.threads);
   const auto started = Clock::now();
 
@@ -316,7 +323,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
   // Models: the main one (VQ-VAE + diffusion) and optional T=200 / T=50 ones.
   auto wants = [&](const std::string& r) { return std::find(o.rows.begin(), o.rows.end(), r) != o.rows.end(); };
   const bool need_generator = wants("moddm") || wants("noguide") || wants("t200") || wants("t50") ||
-                              wants("fast25") || !o.guidance_sweep.empty();
+                              wants("fast25") || wants("continued") || !o.guidance_sweep.empty();
   std::shared_ptr<MotionGenerator> generator;
   std::string generator_problem;
   if (o.model_dir.empty()) generator_problem = "no --model given";
@@ -382,6 +389,10 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
     } else if (key == "noguide") {
       g.sampling.guidance = 1.0;
       g.row.name = "MoDDM T=" + std::to_string(T) + ", no guidance (s=1)";
+    } else if (key == "continued") {
+      g.continued = true;
+      g.row.name = "MoDDM T=" + std::to_string(T) + ", " + s + ", continuing " + scale_text(kContinuedSeconds) +
+                   " s of another real test motion";
     } else if (key == "fast25") {
       g.sampling.steps = std::min<int64_t>(25, T);
       g.row.name = "MoDDM T=" + std::to_string(T) + ", fast sampling " + std::to_string(g.sampling.steps) +
@@ -453,10 +464,16 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
       request.sampling = g.sampling;
       request.sampling.seed = o.seed * 1000003ULL + i;  // the same seed per text in every row
       auto t1 = Clock::now();
+      if (g.continued) {
+        const Features& given = items[(i + 1) % items.size()].motion;
+        request.before = g.generator->encode_motion(given.topRows(std::min<Eigen::Index>(given.rows(), kContinuedSeconds * kFps)),
+                                                    /*keep_end=*/true);
+      }
       GenerationResult result = g.generator->generate(request);
       seconds_generating += since(t1);
       units_done += g.cost();
-      motions.push_back(torch_to_features(result.features[0]));
+      motions.push_back(torch_to_features(
+          result.features[0].narrow(0, result.new_begin(), result.new_end() - result.new_begin())));
       ++done;
       if (!estimated) {
         estimated = true;

@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "models/model_file.h"
+#include "motion/ground_placement.h"
 #include "text/clauses.h"
 #include "text/tokenizer.h"
 
@@ -359,6 +360,19 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
   }
   result.tokens = timeline;
   result.features = tokenizer_.decode_batch(timeline);
+  // The decoder looks ahead, so the new tokens reshape the decoding of the given ones before them (and behind
+  // them): the given parts keep their own decoding, their reconstruction, up to the blend frames at the seams.
+  const int64_t f = config().frames_per_token, blend = kSpliceBlendFrames;
+  auto keep_own_decoding = [&](int64_t first_token, int64_t tokens, bool seam_at_end) {
+    const int64_t frames = tokens * f;
+    auto alone = tokenizer_.decode_batch(timeline.narrow(1, first_token, tokens));
+    auto distance = seam_at_end ? torch::arange(frames - 1, -1, -1, torch::kFloat32) : torch::arange(frames, torch::kFloat32);
+    auto own = ((distance + 1.0) / double(blend + 1)).clamp_max(1.0).view({1, frames, 1});
+    auto part = result.features.narrow(1, first_token * f, frames);
+    part.copy_(own * alone + (1.0 - own) * part);
+  };
+  if (before > 0) keep_own_decoding(0, before, /*seam_at_end=*/true);
+  if (after > 0) keep_own_decoding(total - after, after, /*seam_at_end=*/false);
   result.before_tokens = before;
   result.after_tokens = after;
   result.frames_per_token = config().frames_per_token;

@@ -119,7 +119,9 @@ std::vector<TimelineWindow> plan_timeline(int64_t before, const std::vector<int6
                                           int64_t max_tokens, int64_t min_tokens, int64_t context);
 
 struct GenerationResult {
-  torch::Tensor features;  // [count, frames, 263] raw float32 features of the whole timeline, 20 fps
+  // [count, frames, 263] raw float32 features of the whole timeline, 20 fps. The given parts are their tokens'
+  // own decoding (their reconstruction), fading into the timeline's over kSpliceBlendFrames at each seam.
+  torch::Tensor features;
   torch::Tensor tokens;    // [count, frames / 4] int64: the given `before` tokens, the new ones, the given `after`
   std::vector<WordMapping> word_mappings;  // words read through WordNet (or unknown), over all segments
   std::vector<PlannedSegment> segments;
