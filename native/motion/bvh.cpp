@@ -11,6 +11,8 @@
 #include <stdexcept>
 #include <string_view>
 
+#include "motion/text_util.h"
+
 namespace moddm {
 namespace {
 
@@ -23,23 +25,6 @@ const std::array<const char*, 6> kChannelNames{"Xposition", "Yposition", "Zposit
 
 bool is_rotation(BvhChannel c) { return static_cast<int>(c) >= 3; }
 int channel_axis(BvhChannel c) { return static_cast<int>(c) % 3; }
-
-// A printable, bounded rendering of a token for error messages (the input may be binary).
-std::string quoted(std::string_view token) {
-  std::string out = "'";
-  for (size_t i = 0; i < token.size() && i < 40; ++i) {
-    const unsigned char c = static_cast<unsigned char>(token[i]);
-    if (c >= 32 && c < 127) {
-      out += static_cast<char>(c);
-    } else {
-      char buf[8];
-      std::snprintf(buf, sizeof buf, "\\x%02x", c);
-      out += buf;
-    }
-  }
-  if (token.size() > 40) out += "...";
-  return out + "'";
-}
 
 class BvhReader {
  public:

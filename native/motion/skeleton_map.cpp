@@ -9,6 +9,8 @@
 #include <optional>
 #include <stdexcept>
 
+#include "motion/text_util.h"
+
 namespace moddm {
 namespace {
 
@@ -26,11 +28,6 @@ int smpl_index(const std::string& name) {
   const auto& names = Skeleton::joint_names();
   const auto it = std::find(names.begin(), names.end(), name);
   return it == names.end() ? -1 : static_cast<int>(it - names.begin());
-}
-
-std::string lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
 }
 
 // Joint name without a namespace such as "mixamorig:" or a path such as "Armature|".
