@@ -13,7 +13,9 @@ int run_prepare(const std::vector<std::string>& raw) {
                  "usage: moddm prepare SRC OUT [--captions FILE.csv|.tsv] [--preset NAME|auto] [--no-mirror]\n"
                  "                     [--captions-per-clip N] [--val 0.05] [--test 0.15] [--seed N] [--threads N]\n"
                  "SRC: a folder of .bvh files with Bandai-Namco labels (.json + cfg/), or with a captions file\n"
-                 "     (columns: file, caption[, start_s, end_s]). OUT: the dataset folder to write.\n");
+                 "     (columns: file, caption[, start_s, end_s], or named in a header, with an optional split);\n"
+                 "     a files.tsv beside it gives each file's format (bvh, or amc with its ASF skeleton) and\n"
+                 "     frame rate (file_fps), as in the CMU set. OUT: the dataset folder to write.\n");
     return 2;
   }
   moddm::PrepareOptions options;

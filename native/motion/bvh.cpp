@@ -527,7 +527,9 @@ BvhAxes detect_axes(const BvhClip& clip) {
   }
   BvhAxes axes;
   double best = 1e300;
-  for (double unit : {1.0, 0.01, 0.001, 0.0254}) {
+  // Metres, centimetres, millimetres, inches, and CMU's ASF unit of 1/0.45 inch that the cgspeed
+  // conversions of CMU's motion capture keep.
+  for (double unit : {1.0, 0.01, 0.001, 0.0254, 0.0254 / 0.45}) {
     const double misfit = longest > 0 ? std::abs(std::log(longest * unit / 1.7)) : 0.0;
     if (misfit < best) {
       best = misfit;

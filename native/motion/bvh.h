@@ -58,8 +58,8 @@ struct BvhAxes {
   bool z_up = false;
 };
 // Units from the skeleton's size (the longest path through its bones, which is about a person's
-// height or arm span: centimetres, metres, millimetres or inches, whichever gives the nearest to
-// 1.7 m); up axis from the posed clip: the axis along which the hips sit highest above the lowest
+// height or arm span: centimetres, metres, millimetres, inches or CMU's 1/0.45 inch, whichever gives
+// the nearest to 1.7 m); up axis from the posed clip: the axis along which the hips sit highest above the lowest
 // joint or End Site below them (Y or Z). Override the result when a file is known to differ.
 BvhAxes detect_axes(const BvhClip& clip);
 // World positions (layout of world_positions) to metres, Y up: Z-up files map (x, y, z) -> (x, z, -y).

@@ -247,7 +247,13 @@ SkeletonMapping preset_mapping(const BvhClip& clip, const std::string& preset) {
   } catch (const nlohmann::json::exception& e) {
     throw std::runtime_error("skeleton preset '" + preset + "' is malformed: " + e.what());
   }
-  return resolve(clip, candidates, preset);
+  SkeletonMapping mapping = resolve(clip, candidates, preset);
+  if (spec.contains("up")) {
+    const std::string up = spec.at("up").is_string() ? spec.at("up").get<std::string>() : "";
+    if (up != "y" && up != "z") throw std::runtime_error("skeleton preset '" + preset + "': \"up\" must be \"y\" or \"z\"");
+    mapping.z_up = up == "z";
+  }
+  return mapping;
 }
 
 SkeletonMapping auto_mapping(const BvhClip& clip) {

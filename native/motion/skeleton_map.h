@@ -14,6 +14,7 @@
 //   SMPL "shoulder" is the upper-arm joint.
 #pragma once
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,9 @@ struct SmplSource {
 struct SkeletonMapping {
   std::string name;  // preset name or "auto"
   std::array<SmplSource, kNumJoints> sources;
+  // A preset's up axis ("up": "y" or "z"), for rigs whose poses can mislead detect_axes (a long
+  // running stride spans more than the hips' height); unset: detect it.
+  std::optional<bool> z_up;
   std::string describe(const BvhClip& clip) const;  // one line per SMPL joint, for logs and errors
 };
 

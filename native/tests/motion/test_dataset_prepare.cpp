@@ -14,6 +14,7 @@
 #include "motion/dataset_prepare.h"
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
+#include "prepared_checks.h"
 
 namespace fs = std::filesystem;
 using namespace moddm;
@@ -86,8 +87,6 @@ class PrepareTest : public ::testing::Test {
 fs::path PrepareTest::root_, PrepareTest::source_;
 PrepareSummary PrepareTest::summary_;
 
-double y(const Joints& j, int64_t frame, int joint) { return j(frame, 3 * joint + 1); }
-
 }  // namespace
 
 TEST_F(PrepareTest, WritesTheHumanML3DLayoutWithMirroredCopies) {
@@ -113,29 +112,10 @@ TEST_F(PrepareTest, WritesTheHumanML3DLayoutWithMirroredCopies) {
 
 TEST_F(PrepareTest, PreparedJointsStandUprightOnTheFloorFacingPlusZ) {
   for (const auto& id : ids()) {
-    const Joints joints = joints_from_npy(read_npy((root_ / "out" / "new_joints" / (id + ".npy")).string()));
-    const Features features = features_from_npy(read_npy((root_ / "out" / "new_joint_vecs" / (id + ".npy")).string()));
-    double lowest = 1e9;
-    for (int64_t f = 0; f < joints.rows(); ++f) {
-      EXPECT_GT(y(joints, f, Head), y(joints, f, Pelvis)) << id << " frame " << f;
-      // A kick lifts one ankle above the pelvis; the standing one stays below.
-      EXPECT_GT(y(joints, f, Pelvis), std::min(y(joints, f, LeftAnkle), y(joints, f, RightAnkle))) << id << " frame " << f;
-      for (int j = 0; j < kNumJoints; ++j) lowest = std::min(lowest, y(joints, f, j));
-      // Feet flagged as in contact (standing) are on the floor.
-      const int contact_joints[4] = {LeftAnkle, LeftFoot, RightAnkle, RightFoot};
-      for (int c = 0; c < 4; ++c)
-        if (features(f, FeatureLayout::kFootContact + c) > 0.5)
-          EXPECT_LT(y(joints, f, contact_joints[c]), 0.2) << id << " frame " << f << " contact " << c;
-    }
-    EXPECT_NEAR(lowest, 0.0, 0.05) << id;
-    // Frame 0 faces +Z: forward = up x across, across from the hips and shoulders (HumanML3D's convention).
-    auto at = [&](int joint) { return Eigen::Vector3d(joints.row(0).segment<3>(3 * joint)); };
-    Eigen::Vector3d across = (at(RightHip) - at(LeftHip)) + (at(RightShoulder) - at(LeftShoulder));
-    Eigen::Vector3d forward = Eigen::Vector3d::UnitY().cross(across);
-    forward.y() = 0;
-    EXPECT_GT(forward.normalized().z(), 0.99) << id;
-    EXPECT_NEAR(joints(0, 0), 0.0, 1e-6) << id;
-    EXPECT_NEAR(joints(0, 2), 0.0, 1e-6) << id;
+    const test::PreparedClip clip = test::read_prepared(root_ / "out", id);
+    test::expect_on_the_floor_facing_z(clip, id);
+    test::expect_upright(clip, id);
+    test::expect_contacts_on_the_floor(clip, id);
   }
 }
 
