@@ -454,12 +454,6 @@ int AsfSkeleton::num_values() const {
   return n;
 }
 
-int AsfSkeleton::find_bone(const std::string& name) const {
-  for (size_t b = 0; b < bones.size(); ++b)
-    if (bones[b].name == name) return static_cast<int>(b);
-  return -1;
-}
-
 AsfSkeleton parse_asf(const std::string& text, const std::string& source_name) {
   return AsfReader(text, source_name).read();
 }

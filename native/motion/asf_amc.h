@@ -33,7 +33,6 @@ struct AsfSkeleton {
   double metres_per_unit = 0.0;
   bool degrees = true;  // `angle` of :units, for the axis angles and AMC values without :DEGREES/:RADIANS
   int num_values() const;  // AMC values per frame
-  int find_bone(const std::string& name) const;  // -1 when absent
 };
 
 struct AmcMotion {

@@ -90,7 +90,7 @@ TEST(AsfAmcReal, ForwardKinematicsKeepsTheAsfBoneLengthsAndAPersonsHeight) {
     const Eigen::MatrixXd rest_ends = world_end_sites(rest);
     double lowest = 1e9;
     for (int j = 0; j < rest_ends.cols() / 3; ++j) lowest = std::min(lowest, rest_ends(0, 3 * j + 1));
-    const double height = (rest_ends(0, 3 * skeleton.find_bone("head") + 1) - lowest) / 100.0;
+    const double height = (rest_ends(0, 3 * clip.find_joint("head") + 1) - lowest) / 100.0;
     EXPECT_GT(height, 1.35) << trial.asf;
     EXPECT_LT(height, 1.95) << trial.asf;
     std::printf("%s: height %.3f m, bone length error %.2g cm\n", fs::path(trial.asf).filename().c_str(), height, worst);
