@@ -11,6 +11,8 @@
 #include <stdexcept>
 #include <string_view>
 
+#include "motion/text_util.h"
+
 namespace moddm {
 namespace {
 
@@ -23,23 +25,6 @@ const std::array<const char*, 6> kChannelNames{"Xposition", "Yposition", "Zposit
 
 bool is_rotation(BvhChannel c) { return static_cast<int>(c) >= 3; }
 int channel_axis(BvhChannel c) { return static_cast<int>(c) % 3; }
-
-// A printable, bounded rendering of a token for error messages (the input may be binary).
-std::string quoted(std::string_view token) {
-  std::string out = "'";
-  for (size_t i = 0; i < token.size() && i < 40; ++i) {
-    const unsigned char c = static_cast<unsigned char>(token[i]);
-    if (c >= 32 && c < 127) {
-      out += static_cast<char>(c);
-    } else {
-      char buf[8];
-      std::snprintf(buf, sizeof buf, "\\x%02x", c);
-      out += buf;
-    }
-  }
-  if (token.size() > 40) out += "...";
-  return out + "'";
-}
 
 class BvhReader {
  public:
@@ -542,7 +527,9 @@ BvhAxes detect_axes(const BvhClip& clip) {
   }
   BvhAxes axes;
   double best = 1e300;
-  for (double unit : {1.0, 0.01, 0.001, 0.0254}) {
+  // Metres, centimetres, millimetres, inches, and CMU's ASF unit of 1/0.45 inch that the cgspeed
+  // conversions of CMU's motion capture keep.
+  for (double unit : {1.0, 0.01, 0.001, 0.0254, 0.0254 / 0.45}) {
     const double misfit = longest > 0 ? std::abs(std::log(longest * unit / 1.7)) : 0.0;
     if (misfit < best) {
       best = misfit;

@@ -9,6 +9,8 @@
 #include <optional>
 #include <stdexcept>
 
+#include "motion/text_util.h"
+
 namespace moddm {
 namespace {
 
@@ -26,11 +28,6 @@ int smpl_index(const std::string& name) {
   const auto& names = Skeleton::joint_names();
   const auto it = std::find(names.begin(), names.end(), name);
   return it == names.end() ? -1 : static_cast<int>(it - names.begin());
-}
-
-std::string lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
 }
 
 // Joint name without a namespace such as "mixamorig:" or a path such as "Armature|".
@@ -250,7 +247,13 @@ SkeletonMapping preset_mapping(const BvhClip& clip, const std::string& preset) {
   } catch (const nlohmann::json::exception& e) {
     throw std::runtime_error("skeleton preset '" + preset + "' is malformed: " + e.what());
   }
-  return resolve(clip, candidates, preset);
+  SkeletonMapping mapping = resolve(clip, candidates, preset);
+  if (spec.contains("up")) {
+    const std::string up = spec.at("up").is_string() ? spec.at("up").get<std::string>() : "";
+    if (up != "y" && up != "z") throw std::runtime_error("skeleton preset '" + preset + "': \"up\" must be \"y\" or \"z\"");
+    mapping.z_up = up == "z";
+  }
+  return mapping;
 }
 
 SkeletonMapping auto_mapping(const BvhClip& clip) {
