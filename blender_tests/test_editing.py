@@ -16,7 +16,7 @@ from moddm.armature import create_reference_armature  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
 
 TOLERANCE = 0.01  # metres, as read back after keying
-BLEND = editing.BLEND_FRAMES
+BLEND = editing.blend_frames()
 skeleton = native.Skeleton()
 preferences = bpy.context.preferences.addons["moddm"].preferences
 

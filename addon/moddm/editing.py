@@ -10,7 +10,11 @@ from . import generation, native
 from .contacts import pin_feet
 from .native import ModdmError
 
-BLEND_FRAMES = 10  # kept frames next to the new motion that fade into it
+
+
+def blend_frames():
+    """Kept frames next to the new motion that fade into it (the native splice's own number)."""
+    return int(native.require("SPLICE_BLEND_FRAMES"))
 
 
 @dataclass
@@ -73,7 +77,7 @@ def splice(edit, features, plan, skeleton, foot_contacts=True):
     after = edit.after[:af] if af else None
     spliced = np.asarray(native.require("splice_motion")(
         np.ascontiguousarray(timeline), before=None if before is None else np.ascontiguousarray(before),
-        after=None if after is None else np.ascontiguousarray(after), blend=BLEND_FRAMES), dtype=np.float64)
+        after=None if after is None else np.ascontiguousarray(after)), dtype=np.float64)
     if foot_contacts:  # only the new frames are cleaned up: the kept ones stay as they were
         contacts = np.zeros((len(spliced), 4), dtype=np.float32)
         contacts[begin:end] = np.asarray(features)[begin:end, native.feature_slice("foot_contact")]

@@ -34,7 +34,7 @@ def load_joints(args):
         if motion.ndim == 3:
             return motion.astype(np.float64)
         return generation.decode(motion, skeleton, foot_contacts=True)
-    request = generation.Request(args.prompt, args.seconds, 1, 4.0, args.steps, args.seed)
+    request = generation.Request(args.prompt, args.seconds, 1, None, args.steps, args.seed)  # the model's guidance
     features = generation.generate(request, generation.resolve_model_dir(args.model))[0]
     return generation.decode(features, skeleton, foot_contacts=True)
 

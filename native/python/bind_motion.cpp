@@ -53,6 +53,7 @@ static RegisterBindings reg([](py::module_& m) {
   m.attr("FEATURE_DIM") = kFeatureDim;
   m.attr("MIN_FRAMES") = kMinFrames;
   m.attr("MAX_FRAMES") = kMaxFrames;
+  m.attr("SPLICE_BLEND_FRAMES") = kSpliceBlendFrames;
   py::dict layout;
   layout["root_rot_vel"] = py::make_tuple(FeatureLayout::kRootRotVel, FeatureLayout::kRootLinVel);
   layout["root_lin_vel"] = py::make_tuple(FeatureLayout::kRootLinVel, FeatureLayout::kRootHeight);
