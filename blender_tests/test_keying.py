@@ -157,7 +157,8 @@ def test_retarget_mixamo_rig():
     assert hips < 1.0 and spine < 5.0 and collars < 10.0
     pelvis = heads[:, index[0]]
     # Root motion scaled to the rig's size (1.15).
-    assert np.abs(pelvis - target[:, 0] * binding.scale).max() < 1e-3 and abs(binding.scale - 1.15) < 1e-3
+    assert np.abs(pelvis - target[:, 0] * binding.scale - binding.offset).max() < 1e-3
+    assert abs(binding.scale - 1.15) < 1e-3
 
 
 def test_preset_mappings():

@@ -196,4 +196,6 @@ def decode(features, skeleton, foot_contacts=True):
 def apply_features(scene, binding, features, name, foot_contacts=True, match_scene_fps=True):
     """Key one motion (frames, 263) onto the bound armature as a new action named `name`."""
     joints = decode(features, binding.skeleton, foot_contacts)
-    return key_joints(scene, binding, joints, name, binding.skeleton.fps, match_scene_fps=match_scene_fps)
+    contacts = np.asarray(features)[:, native.feature_slice("foot_contact")]
+    return key_joints(scene, binding, joints, name, binding.skeleton.fps, match_scene_fps=match_scene_fps,
+                      contacts=contacts)

@@ -52,8 +52,49 @@ def qrot(q, v):
     return v + 2.0 * (w * np.cross(u, v) + np.cross(u, np.cross(u, v)))
 
 
-def solve(binding, joints):
-    """Blender pose-bone quaternions (T, 4) per mapped joint and locations (T, 3) per located joint."""
+def foot_heights(binding, carried, pelvis):
+    """{side: (T,) world z of the lowest point of that foot} for a pose whose pelvis head is at `pelvis` (T, 3,
+    armature space): forward kinematics on the rig's own rest offsets."""
+    to_arm = binding.to_armature
+    world3 = binding.world[:3, :3]
+
+    def turn(j, vectors):  # a rest offset (armature space) turned by bone j's pose
+        return qrot(carried[j], vectors @ to_arm) @ to_arm.T
+
+    heads = {0: pelvis}
+
+    def head(j):
+        if j not in heads:
+            a = binding.ancestor[j]
+            heads[j] = head(a) + turn(a, binding.rest_head[j] - binding.rest_head[a])
+        return heads[j]
+    out = {}
+    for side, points in binding.feet.items():
+        z = [(head(d) + turn(d, p - binding.rest_head[d])) @ world3[2] + binding.world[2, 3] for d, p in points]
+        out[side] = np.min(z, axis=0)
+    return out
+
+
+def floor_offset(binding, carried, pelvis, contacts=None):
+    """World-z offset that puts the planted feet (contacts (T, 4) L_ankle, L_foot, R_ankle, R_foot; without them
+    the lower foot of each frame) on the rig's floor: the median over the planted frames."""
+    heights = foot_heights(binding, carried, pelvis)
+    if not heights:
+        return 0.0
+    both = np.stack([heights.get(side, np.full(len(pelvis), np.inf)) for side in ("left", "right")], axis=1)
+    lowest = both.min(axis=1)
+    if contacts is not None:
+        planted = np.asarray(contacts)[:, [[0, 1], [2, 3]]].max(axis=2) > 0.5
+        planted_low = np.where(planted, both, np.inf).min(axis=1)
+        if np.isfinite(planted_low).sum() >= max(3, len(pelvis) // 10):
+            lowest = planted_low[np.isfinite(planted_low)]
+    return binding.floor - float(np.median(lowest))
+
+
+def solve(binding, joints, contacts=None):
+    """Blender pose-bone quaternions (T, 4) per mapped joint and locations (T, 3) per located joint. A rig other
+    than the reference armature stands where it was at rest, its planted feet (contacts, else the lower foot) on
+    its own floor (the lowest point of its feet at rest)."""
     joints = np.ascontiguousarray(joints, dtype=np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (binding.skeleton.count, 3) or joints.shape[0] < 1:
         raise ModdmError(f"joint positions must have shape (frames, {binding.skeleton.count}, 3), got {joints.shape}")
@@ -78,7 +119,15 @@ def solve(binding, joints):
     # offset from the mapped ancestor, undone by the ancestor's rotation, minus the rest offset, in its
     # own rest frame: loc = R^T (G_a^T (h - h_a) - (r - r_a)).
     world_targets = (joints * binding.scale) @ H3D_TO_BLENDER.T
-    targets = world_targets @ binding.world_inverse[:3, :3].T + binding.world_inverse[:3, 3]
+    to_armature = binding.world_inverse
+    targets = world_targets @ to_armature[:3, :3].T + to_armature[:3, 3]
+    binding.offset = np.zeros(3)  # world offset of the keyed motion from the scaled joints (kept on the action)
+    if not binding.exact:
+        binding.offset[:2] = binding.rest_pelvis_world[:2]
+        targets = (world_targets + binding.offset) @ to_armature[:3, :3].T + to_armature[:3, 3]
+        binding.offset[2] = floor_offset(binding, carried, targets[:, 0], contacts)
+        world_targets = world_targets + binding.offset
+        targets = world_targets @ to_armature[:3, :3].T + to_armature[:3, 3]
     locations = {}
     for j in binding.located:
         a = binding.ancestor[j]
@@ -149,17 +198,22 @@ def write_pose(obj, name, frames, rotations, locations):
     return action
 
 
-def key_joints(scene, binding, joints, name, source_fps, frame_start=1, match_scene_fps=True):
+def key_joints(scene, binding, joints, name, source_fps, frame_start=1, match_scene_fps=True, contacts=None):
     """Key (T, 22, 3) reference-axis joint positions onto the bound armature as a new action.
     match_scene_fps: set the scene to the motion's rate (one key per motion frame); otherwise resample
-    the motion to the scene's rate. Sets the scene frame range to the motion."""
+    the motion to the scene's rate. Sets the scene frame range to the motion. contacts: (T, 4) foot-contact
+    channels of the motion, which say where the feet stand on the rig's floor."""
     if match_scene_fps:
         scene.render.fps, scene.render.fps_base = int(source_fps), 1.0
     else:
-        joints = resample(joints, source_fps, scene.render.fps / scene.render.fps_base)
-    rotations, locations = solve(binding, joints)
+        scene_fps = scene.render.fps / scene.render.fps_base
+        if contacts is not None:
+            contacts = resample(np.asarray(contacts, dtype=np.float64)[:, :, None], source_fps, scene_fps)[:, :, 0]
+        joints = resample(joints, source_fps, scene_fps)
+    rotations, locations = solve(binding, joints, contacts)
     frames = frame_start + np.arange(joints.shape[0], dtype=np.float64)
     action = write_pose(binding.object, name, frames, {binding.mapping[j]: q for j, q in rotations.items()},
                         {binding.mapping[j]: v for j, v in locations.items()})
+    action["moddm_offset"] = [float(v) for v in binding.offset]
     scene.frame_start, scene.frame_end = frame_start, frame_start + joints.shape[0] - 1
     return action

@@ -104,6 +104,8 @@ def read_action(scene, binding, action=None, frames=None):
     finally:
         _restore(obj, saved)
         scene.frame_set(saved_frame, subframe=saved_sub)
+    if "moddm_offset" in action:  # where keying put the motion on this rig (its rest place and floor)
+        world -= np.asarray(action["moddm_offset"], dtype=np.float64)
     joints = to_h3d(world) / binding.scale
     scene_fps = scene.render.fps / scene.render.fps_base
     if len(joints) > 1:

@@ -90,6 +90,15 @@ class RigBinding:
         ratios = [np.linalg.norm(heads_world[j] - heads_world[p]) / np.linalg.norm(ref[j] - ref[p])
                   for j, p in enumerate(skeleton.parents) if p >= 0 and j in bones and p in bones]
         self.scale = float(np.median(ratios)) if ratios else 1.0
+        # Root motion follows the legs: the rig's hip -> knee -> ankle length against the reference's.
+        names = skeleton.joint_names
+        legs = [[names.index(f"{side}_{part}") for part in ("hip", "knee", "ankle")] for side in ("left", "right")]
+        legs = [leg for leg in legs if all(j in bones for j in leg)]
+        if legs:
+            rig_leg = np.mean([sum(np.linalg.norm(heads_world[b] - heads_world[a]) for a, b in zip(leg, leg[1:]))
+                               for leg in legs])
+            ref_leg = np.mean([sum(np.linalg.norm(ref[b] - ref[a]) for a, b in zip(leg, leg[1:])) for leg in legs])
+            self.scale = float(rig_leg / ref_leg)
         if abs(self.scale - 1.0) < 1e-4:
             self.scale = 1.0
         for j, p in enumerate(skeleton.parents):
@@ -134,6 +143,37 @@ class RigBinding:
                    for j, p in enumerate(skeleton.parents) if p >= 0]
         self.exact = len(bones) == skeleton.count and max(lengths) < 1e-3
         self.located = [j for j in bones if j == 0 or (self.exact and not self.connected[j])]
+
+        # The rig's floor: the lowest point (world z) of its feet at rest, a foot being the ankle's bone and every
+        # bone under it. Each foot point moves with the nearest mapped bone at or above it.
+        self.world = world
+        self.feet = {}
+        for side in ("left", "right"):
+            ankle = names.index(f"{side}_ankle")
+            if ankle not in bones:
+                continue
+            points, stack = [], [bones[ankle]]
+            while stack:
+                bone = stack.pop()
+                stack.extend(bone.children)
+                driver = bone
+                while driver.name not in joint_of:
+                    driver = driver.parent
+                for point in (bone.head_local, bone.tail_local):
+                    points.append((joint_of[driver.name], np.array(point)))
+            self.feet[side] = points
+        rest_points = [p for points in self.feet.values() for _, p in points] or \
+            [np.array(b.head_local) for b in bones.values()]
+        self.floor = float(min((world @ np.append(p, 1.0))[2] for p in rest_points))
+        self.rest_pelvis_world = heads_world[0]
+        # Mapped joints from the pelvis down to each mapped joint (the pelvis excluded).
+        self.path = {}
+        for j in bones:
+            chain, k = [], j
+            while k is not None and k != 0:
+                chain.append(k)
+                k = self.ancestor[k]
+            self.path[j] = chain[::-1]
 
     def report(self):
         text = f"rig preset {self.preset}: {len(self.mapping)}/{self.skeleton.count} joints mapped"

@@ -1,0 +1,269 @@
+"""Generated motion on third-party humanoid rigs built here: Mixamo names under a 0.01 scale and a 90 degree X
+rotation, Unreal names in Z-up centimetres, Rigify metarig names in an A-pose, game-style names no preset knows.
+Checks bone directions against the generated joints, planted feet on the rig's own floor, no flips."""
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+from harness import MODEL_DIR, Suite, have_generator, native  # noqa: E402
+from mathutils import Matrix, Vector  # noqa: E402
+
+from moddm import generation  # noqa: E402
+from moddm.retarget import RigBinding  # noqa: E402
+
+skeleton = native.Skeleton()
+PROMPT = "a person walks forward and waves the right hand"
+J = {name: j for j, name in enumerate(skeleton.joint_names)}
+
+# A humanoid in metres, Blender world axes (Z up, facing -Y), standing on z = 0: joint heads plus the points the
+# rigs' extra bones need (toe tips, heels, head top).
+_BODY = {
+    "pelvis": (0, 0, 0), "spine1": (0, 0.01, 0.10), "spine2": (0, 0.01, 0.22), "spine3": (0, 0, 0.34),
+    "neck": (0, 0.01, 0.53), "head": (0, 0, 0.63), "head_top": (0, 0, 0.82),
+    "left_collar": (0.03, -0.02, 0.47), "left_shoulder": (0.17, 0.01, 0.47), "left_elbow": (0.45, 0.02, 0.47),
+    "left_wrist": (0.71, 0.0, 0.47), "left_hand_tip": (0.80, 0.0, 0.47),
+    "left_hip": (0.095, 0.0, -0.07), "left_knee": (0.095, -0.015, -0.51), "left_ankle": (0.095, 0.02, -0.93),
+    "left_foot": (0.095, -0.10, -0.985), "left_toe_tip": (0.095, -0.16, -1.01), "left_heel": (0.095, 0.05, -1.01),
+}
+for _key in list(_BODY):
+    if _key.startswith("left_"):
+        x, y, z = _BODY[_key]
+        _BODY["right_" + _key[5:]] = (-x, y, z)
+_BODY = {k: np.array(v, dtype=np.float64) + (0, 0, 1.01) for k, v in _BODY.items()}
+
+
+def _a_pose(points, degrees=45.0):
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        pivot = points[f"{side}_shoulder"].copy()
+        turn = np.array(Matrix.Rotation(sign * np.radians(degrees), 3, 'Y'))
+        for part in ("elbow", "wrist", "hand_tip"):
+            points[f"{side}_{part}"] = pivot + turn @ (points[f"{side}_{part}"] - pivot)
+
+
+def _sides(table, left, right):
+    """Bone names and parents take the rig's side tags, points the body's side names."""
+    out = {}
+    for key, (head, tail, parent) in table.items():
+        for side, tag in ((("left", left), ("right", right)) if "{s}" in key else (("", ""),)):
+            def point(p):
+                return None if p is None else p.replace("{s}", side)
+            out[key.replace("{s}", tag)] = (point(head), point(tail), None if parent is None else parent.replace("{s}", tag))
+    return out
+
+
+# (bone name, head point, tail point, parent bone name); "{s}" is the side.
+MIXAMO = _sides({
+    "Hips": ("pelvis", "spine1", None), "Spine": ("spine1", "spine2", "Hips"), "Spine1": ("spine2", "spine3", "Spine"),
+    "Spine2": ("spine3", "neck", "Spine1"), "Neck": ("neck", "head", "Spine2"), "Head": ("head", "head_top", "Neck"),
+    "{s}Shoulder": ("{s}_collar", "{s}_shoulder", "Spine2"), "{s}Arm": ("{s}_shoulder", "{s}_elbow", "{s}Shoulder"),
+    "{s}ForeArm": ("{s}_elbow", "{s}_wrist", "{s}Arm"), "{s}Hand": ("{s}_wrist", "{s}_hand_tip", "{s}ForeArm"),
+    "{s}UpLeg": ("{s}_hip", "{s}_knee", "Hips"), "{s}Leg": ("{s}_knee", "{s}_ankle", "{s}UpLeg"),
+    "{s}Foot": ("{s}_ankle", "{s}_foot", "{s}Leg"), "{s}ToeBase": ("{s}_foot", "{s}_toe_tip", "{s}Foot"),
+}, "Left", "Right")
+UNREAL = _sides({
+    "root": (None, None, None), "pelvis": ("pelvis", "spine1", "root"), "spine_01": ("spine1", "spine2", "pelvis"),
+    "spine_02": ("spine2", "spine3", "spine_01"), "spine_03": ("spine3", "neck", "spine_02"),
+    "neck_01": ("neck", "head", "spine_03"), "head": ("head", "head_top", "neck_01"),
+    "clavicle_{s}": ("{s}_collar", "{s}_shoulder", "spine_03"), "upperarm_{s}": ("{s}_shoulder", "{s}_elbow", "clavicle_{s}"),
+    "lowerarm_{s}": ("{s}_elbow", "{s}_wrist", "upperarm_{s}"), "hand_{s}": ("{s}_wrist", "{s}_hand_tip", "lowerarm_{s}"),
+    "thigh_{s}": ("{s}_hip", "{s}_knee", "pelvis"), "calf_{s}": ("{s}_knee", "{s}_ankle", "thigh_{s}"),
+    "foot_{s}": ("{s}_ankle", "{s}_foot", "calf_{s}"), "ball_{s}": ("{s}_foot", "{s}_toe_tip", "foot_{s}"),
+}, "l", "r")
+METARIG = _sides({
+    "spine": ("pelvis", "spine1", None), "spine.001": ("spine1", "spine2", "spine"),
+    "spine.002": ("spine2", "spine3", "spine.001"), "spine.003": ("spine3", "neck", "spine.002"),
+    "spine.004": ("neck", "neck_mid", "spine.003"), "spine.005": ("neck_mid", "head", "spine.004"),
+    "spine.006": ("head", "head_top", "spine.005"), "pelvis.{s}": ("pelvis", "{s}_hip", "spine"),
+    "breast.{s}": ("{s}_collar", "{s}_breast", "spine.003"),
+    "shoulder.{s}": ("{s}_collar", "{s}_shoulder", "spine.003"), "upper_arm.{s}": ("{s}_shoulder", "{s}_elbow", "shoulder.{s}"),
+    "forearm.{s}": ("{s}_elbow", "{s}_wrist", "upper_arm.{s}"), "hand.{s}": ("{s}_wrist", "{s}_hand_tip", "forearm.{s}"),
+    "thigh.{s}": ("{s}_hip", "{s}_knee", "spine"), "shin.{s}": ("{s}_knee", "{s}_ankle", "thigh.{s}"),
+    "foot.{s}": ("{s}_ankle", "{s}_foot", "shin.{s}"), "toe.{s}": ("{s}_foot", "{s}_toe_tip", "foot.{s}"),
+    "heel.02.{s}": ("{s}_heel", "{s}_heel_out", "foot.{s}"),
+}, "L", "R")
+GAME = _sides({
+    "Hips": ("pelvis", "spine1", None), "Abdomen": ("spine1", "spine3", "Hips"), "Torso": ("spine3", "neck", "Abdomen"),
+    "Neck": ("neck", "head", "Torso"), "Head": ("head", "head_top", "Neck"),
+    "Shoulder.{s}": ("{s}_collar", "{s}_shoulder", "Torso"), "UpperArm.{s}": ("{s}_shoulder", "{s}_elbow", "Shoulder.{s}"),
+    "LowerArm.{s}": ("{s}_elbow", "{s}_wrist", "UpperArm.{s}"), "Hand.{s}": ("{s}_wrist", "{s}_hand_tip", "LowerArm.{s}"),
+    "UpperLeg.{s}": ("{s}_hip", "{s}_knee", "Hips"), "LowerLeg.{s}": ("{s}_knee", "{s}_ankle", "UpperLeg.{s}"),
+    "Foot.{s}": ("{s}_ankle", "{s}_foot", "LowerLeg.{s}"), "Toe.{s}": ("{s}_foot", "{s}_toe_tip", "Foot.{s}"),
+}, "L", "R")
+
+
+def build_rig(name, table, prefix="", size=1.0, units=1.0, scale=1.0, rotation=(0.0, 0.0, 0.0),
+              location=(0.0, 0.0, 0.0), a_pose=False):
+    """An armature from a bone table. size: the character's size against _BODY; units: world units per metre
+    (100: a Z-up centimetre scene); scale / rotation / location: the object's transform (the armature data is
+    in units / scale)."""
+    points = {k: v * size for k, v in _BODY.items()}
+    for side in ("left", "right"):
+        points[f"{side}_heel_out"] = points[f"{side}_heel"] + (0, -0.05 * size, 0)
+        points[f"{side}_breast"] = points[f"{side}_collar"] + (0.05 * size, -0.15 * size, -0.1 * size)
+    points["neck_mid"] = 0.5 * (points["neck"] + points["head"])
+    if a_pose:
+        _a_pose(points)
+    data = bpy.data.armatures.new(name)
+    obj = bpy.data.objects.new(name, data)
+    bpy.context.scene.collection.objects.link(obj)
+    obj.scale = (scale,) * 3
+    obj.rotation_euler = rotation
+    obj.location = location
+    bpy.context.view_layer.update()
+    to_data = np.linalg.inv(np.array(obj.matrix_world))
+
+    def local(point):
+        world = np.append(np.asarray(point) * units, 1.0)
+        world[:3] += np.asarray(location)
+        return Vector((to_data @ world)[:3])
+
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode='EDIT')
+    bones = {}
+    for i, (bone_name, (head, tail, _)) in enumerate(table.items()):
+        bone = data.edit_bones.new(prefix + bone_name)
+        if head is None:  # a root bone on the floor
+            bone.head, bone.tail = local((0, 0, 0)), local((0, 0.2 * size, 0))
+        else:
+            bone.head, bone.tail = local(points[head]), local(points[tail])
+        bone.roll = 0.37 * i
+        bones[bone_name] = bone
+    for bone_name, (_, _, parent) in table.items():
+        if parent is not None:
+            bone = bones[bone_name]
+            bone.parent = bones[parent]
+            bone.use_connect = (bone.head - bones[parent].tail).length < 1e-6 * units and parent != "root"
+    bpy.ops.object.mode_set(mode='OBJECT')
+    obj["units"] = units
+    return obj
+
+
+RIGS = {
+    "mixamo": lambda: build_rig("mixamo", MIXAMO, prefix="mixamorig:", size=1.05, scale=0.01, units=1.0,
+                                rotation=(np.pi / 2, 0.0, 0.0)),
+    "unreal": lambda: build_rig("unreal", UNREAL, size=0.95, units=100.0),
+    "metarig": lambda: build_rig("metarig", METARIG, size=0.9, a_pose=True, location=(0.4, 0.3, 0.0)),
+    "game": lambda: build_rig("game", GAME, size=1.3, location=(0.0, 0.0, 0.25)),
+}
+
+_features = {}
+
+
+def generated():
+    if "walk" not in _features:
+        request = generation.Request(PROMPT, seconds=6.0, steps=10, seed=1)
+        _features["walk"] = generation.generate(request, MODEL_DIR)[0]
+    return _features["walk"]
+
+
+def foot_bones(obj, bone):
+    """A foot: the ankle's bone and every bone under it."""
+    out = [bone]
+    for child in bone.children:
+        out += foot_bones(obj, child)
+    return out
+
+
+def pose_points(obj, names):
+    m = obj.matrix_world
+    return np.array([tuple(m @ p) for n in names for p in (obj.pose.bones[n].head, obj.pose.bones[n].tail)])
+
+
+def rest_points(obj, names):
+    m = obj.matrix_world
+    return np.array([tuple(m @ p) for n in names for p in (obj.data.bones[n].head_local, obj.data.bones[n].tail_local)])
+
+
+def angle(a, b):
+    cos = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+# Bones along the chains (the pelvis and chest branches keep the rig's own geometry).
+CHAIN_BONES = [(J[a], J[b]) for a, b in (
+    ("spine1", "spine2"), ("spine2", "spine3"), ("spine3", "neck"), ("neck", "head"),
+    ("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("left_ankle", "left_foot"),
+    ("right_hip", "right_knee"), ("right_knee", "right_ankle"), ("right_ankle", "right_foot"),
+    ("left_collar", "left_shoulder"), ("left_shoulder", "left_elbow"), ("left_elbow", "left_wrist"),
+    ("right_collar", "right_shoulder"), ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"))]
+
+
+def measure(rig, foot_contacts):
+    """Keys the generated walk onto a freshly built rig; returns a dict of figures."""
+    obj = RIGS[rig]()
+    features = generated()
+    binding = RigBinding(obj, 'AUTO')
+    scene = bpy.context.scene
+    action = generation.apply_features(scene, binding, features, PROMPT, foot_contacts)
+    joints = generation.decode(features, skeleton, False)  # the generated motion itself
+    target = native.to_blender(joints)
+    contact = np.asarray(features)[:, native.feature_slice("foot_contact")] > 0.5
+    frames = len(joints)
+    mapped = {j: n for j, n in binding.mapping.items()}
+    feet = {side: [b.name for b in foot_bones(obj, obj.data.bones[mapped[J[f"{side}_ankle"]]])]
+            for side in ("left", "right")}
+    floor = min(rest_points(obj, names)[:, 2].min() for names in feet.values())
+    units = float(obj["units"])
+    errors, lowest, turns = [], [], []
+    previous = None
+    for k in range(frames):
+        scene.frame_set(k + 1)
+        heads = {j: np.array(obj.matrix_world @ obj.pose.bones[n].head) for j, n in mapped.items()}
+        for j, c in CHAIN_BONES:
+            # The rig's bone from j to its next mapped joint along the chain against the motion's.
+            if j in heads and c in heads:
+                errors.append(angle(heads[c] - heads[j], target[k, c] - target[k, j]))
+        planted = [side for side, channels in (("left", (0, 1)), ("right", (2, 3))) if contact[k, list(channels)].any()]
+        if planted:
+            lowest.append(min(pose_points(obj, feet[side])[:, 2].min() for side in planted) - floor)
+        rotations = {n: obj.pose.bones[n].matrix.to_quaternion() for n in mapped.values()}
+        if previous is not None:
+            turns.append(max(np.degrees(min(a, 2 * np.pi - a)) for a in
+                             (previous[n].rotation_difference(q).angle for n, q in rotations.items())))
+        previous = rotations
+    errors, lowest = np.array(errors), np.array(lowest) / units
+    signs = []
+    for curve in action.fcurves:
+        if curve.data_path.endswith("rotation_quaternion") and curve.array_index == 0:
+            group = [c for c in action.fcurves if c.data_path == curve.data_path]
+            q = np.array([[p.co[1] for p in c.keyframe_points] for c in sorted(group, key=lambda c: c.array_index)]).T
+            signs.append(np.sum(q[1:] * q[:-1], -1).min())
+    out = dict(rig=rig, mean=errors.mean(), p95=np.percentile(errors, 95), max=errors.max(),
+               floor_median=np.median(lowest), floor_p95=np.percentile(np.abs(lowest), 95),
+               floor_min=lowest.min(), floor_max=lowest.max(), turn=max(turns), sign=min(signs), binding=binding)
+    print(f"  {rig} (cleanup {'on' if foot_contacts else 'off'}): directions mean {out['mean']:.2f} deg, p95 "
+          f"{out['p95']:.2f}, max {out['max']:.1f}; planted foot above floor median {out['floor_median'] * 100:.2f} cm, "
+          f"|p95| {out['floor_p95'] * 100:.2f} cm, range {out['floor_min'] * 100:.1f}..{out['floor_max'] * 100:.1f} cm; "
+          f"largest frame-to-frame turn {out['turn']:.1f} deg")
+    return out
+
+
+def check(out, cleanup):
+    assert out["mean"] < (5.0 if cleanup else 3.0), out
+    if not cleanup:
+        assert out["p95"] < 10.0, out
+    assert abs(out["floor_median"]) < 0.01, out
+    assert out["turn"] < 60.0 and out["sign"] >= 0.0, out
+
+
+def test_mixamo_scaled_rotated():
+    check(measure("mixamo", False), False)
+
+
+def test_unreal_centimetres():
+    check(measure("unreal", False), False)
+
+
+def test_metarig_a_pose():
+    check(measure("metarig", False), False)
+
+
+suite = Suite("test_retarget")
+for test in (test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose):
+    if have_generator():
+        suite.run(test)
+    else:
+        suite.skip(test, f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")
+suite.finish()
