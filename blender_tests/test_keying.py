@@ -107,10 +107,14 @@ def test_foot_contacts_pin_planted_feet():
             after = np.linalg.norm(np.diff(pinned[:, joint][:, [0, 2]], axis=0), axis=1)[held]
             print(f"  {names[joint]}: {held.sum()} planted frame pairs, slide mean {before.mean() * 1000:.2f} -> "
                   f"{after.mean() * 1000:.2f} mm, max {before.max() * 1000:.1f} -> {after.max() * 1000:.1f} mm")
+            print(f"    held still (< 1 mm) on {(after < 1e-3).mean() * 100:.0f} % of them")
             assert held.sum() > 50
-            assert after.mean() < 0.1 * before.mean()
-            # Residual slides only where the straight leg cannot reach back (IK clamp), a few frames at most.
-            assert (after < 1e-3).mean() > 0.95
+            # The hold gives where the motion's own foot strays more than MAX_HOLD (contacts are labelled by a
+            # velocity threshold, so some labelled frames move by centimetres) or the straight leg cannot reach.
+            assert after.mean() < 0.6 * before.mean()
+            assert (after < 1e-3).mean() > 0.5
+            stray = np.linalg.norm((pinned[:, joint] - raw[:, joint])[:, [0, 2]], axis=1)
+            assert stray.max() < contacts.MAX_HOLD * (1.0 + contacts.MAX_TURN) + 0.02, stray.max()
         for a, b in ((hip, knee), (knee, ankle), (ankle, foot)):
             lengths = np.linalg.norm(pinned[:, a] - pinned[:, b], axis=-1)
             original = np.linalg.norm(raw[:, a] - raw[:, b], axis=-1)

@@ -223,6 +223,11 @@ def measure(rig, foot_contacts):
             turns.append(max(np.degrees(min(a, 2 * np.pi - a)) for a in
                              (previous[n].rotation_difference(q).angle for n, q in rotations.items())))
         previous = rotations
+    per_bone = np.array(errors).reshape(frames, -1).mean(axis=0)
+    worst_bone = per_bone.max()
+    pairs = [(j, c) for j, c in CHAIN_BONES if j in mapped and c in mapped]
+    print("  worst bones: " + ", ".join(f"{skeleton.joint_names[pairs[i][0]]}->{skeleton.joint_names[pairs[i][1]]} "
+                                        f"{per_bone[i]:.2f}" for i in np.argsort(per_bone)[::-1][:3]))
     errors, lowest = np.array(errors), np.array(lowest) / units
     signs = []
     for curve in action.fcurves:
@@ -232,16 +237,16 @@ def measure(rig, foot_contacts):
             signs.append(np.sum(q[1:] * q[:-1], -1).min())
     out = dict(rig=rig, mean=errors.mean(), p95=np.percentile(errors, 95), max=errors.max(),
                floor_median=np.median(lowest), floor_p95=np.percentile(np.abs(lowest), 95),
-               floor_min=lowest.min(), floor_max=lowest.max(), turn=max(turns), sign=min(signs), binding=binding)
+               floor_min=lowest.min(), floor_max=lowest.max(), turn=max(turns), sign=min(signs), worst_bone=worst_bone, binding=binding)
     print(f"  {rig} (cleanup {'on' if foot_contacts else 'off'}): directions mean {out['mean']:.2f} deg, p95 "
-          f"{out['p95']:.2f}, max {out['max']:.1f}; planted foot above floor median {out['floor_median'] * 100:.2f} cm, "
+          f"{out['p95']:.2f}, max {out['max']:.1f}, worst bone's mean {worst_bone:.2f}; planted foot above floor median {out['floor_median'] * 100:.2f} cm, "
           f"|p95| {out['floor_p95'] * 100:.2f} cm, range {out['floor_min'] * 100:.1f}..{out['floor_max'] * 100:.1f} cm; "
           f"largest frame-to-frame turn {out['turn']:.1f} deg")
     return out
 
 
 def check(out, cleanup):
-    assert out["mean"] < (5.0 if cleanup else 3.0), out
+    assert out["mean"] < (5.0 if cleanup else 3.0) and out["worst_bone"] < 5.0, out
     if not cleanup:
         assert out["p95"] < 10.0, out
     assert abs(out["floor_median"]) < 0.01, out
@@ -260,8 +265,17 @@ def test_metarig_a_pose():
     check(measure("metarig", False), False)
 
 
+def test_cleanup_keeps_limbs():
+    """With the foot cleanup on (the default) the limbs still follow the motion and planted feet stand on the
+    floor frame by frame, not only on average."""
+    for rig in ("mixamo", "unreal", "metarig"):
+        out = measure(rig, True)
+        check(out, True)
+        assert out["floor_p95"] < 0.01, out
+
+
 suite = Suite("test_retarget")
-for test in (test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose):
+for test in (test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs):
     if have_generator():
         suite.run(test)
     else:

@@ -1,9 +1,15 @@
-"""Foot-contact cleanup: while a foot is planted (HumanML3D contact channels), hold it where it landed and
-re-solve the knee with two-bone IK so the leg keeps its bone lengths."""
+"""Foot-contact cleanup: while a foot is planted (HumanML3D contact channels), hold it where it landed (within
+MAX_HOLD of the motion's own foot) and re-solve the knee with two-bone IK so the leg keeps its bone lengths; the
+keying then moves the pelvis up or down (keying.SETTLE_LIMIT at most) so planted feet touch the rig's floor."""
 import numpy as np
 
 _THRESHOLD = 0.5
 _RELEASE_FRAMES = 4  # frames over which a held foot eases back to its own path after lifting
+# The most a held foot may stray from the motion's own foot (m): beyond it the hold gives and the foot slides with
+# the motion, so a sliding generated foot never drags the knee and hip far from the motion.
+MAX_HOLD = 0.06
+# The most a flat foot's direction may stray from the motion's (the held toe's offset over the foot's length).
+MAX_TURN = 0.1
 
 
 def _leg(skeleton, side):
@@ -61,6 +67,10 @@ def pin_feet(joints, contacts, skeleton):
                 if flat is None:
                     flat = foot + (turns[t - 1] if t > 0 else 0.0)
                 turns[t], turned = flat - foot, 0
+                stray = np.linalg.norm(turns[t]) / max(np.linalg.norm(foot), 1e-9)
+                if stray > MAX_TURN:  # the foot turns with the motion beyond MAX_TURN
+                    turns[t] *= MAX_TURN / stray
+                    flat = foot + turns[t]
             else:
                 flat = None
                 if turned < _RELEASE_FRAMES and t > 0:
@@ -82,6 +92,10 @@ def pin_feet(joints, contacts, skeleton):
                     pivot = planted
                 offsets[t] = anchor - position
                 offsets[t, 1] = 0.0
+                stray = np.linalg.norm(offsets[t])
+                if stray > MAX_HOLD:  # the hold gives: the anchor follows the motion at the limit
+                    offsets[t] *= MAX_HOLD / stray
+                    anchor = position + offsets[t]
                 released = 0
             else:
                 pivot = None

@@ -198,4 +198,4 @@ def apply_features(scene, binding, features, name, foot_contacts=True, match_sce
     joints = decode(features, binding.skeleton, foot_contacts)
     contacts = np.asarray(features)[:, native.feature_slice("foot_contact")]
     return key_joints(scene, binding, joints, name, binding.skeleton.fps, match_scene_fps=match_scene_fps,
-                      contacts=contacts)
+                      contacts=contacts, feet_on_floor=foot_contacts)

@@ -91,10 +91,33 @@ def floor_offset(binding, carried, pelvis, contacts=None):
     return binding.floor - float(np.median(lowest))
 
 
-def solve(binding, joints, contacts=None):
+# The most the foot cleanup moves the pelvis up or down (m on the reference skeleton, scaled to the rig).
+SETTLE_LIMIT = 0.04
+
+
+def settle(binding, carried, pelvis, contacts):
+    """Per-frame world-z offsets of the pelvis that put each planted foot's lowest point on the rig's floor
+    (within SETTLE_LIMIT), interpolated between planted frames so the body eases in and out of the contacts."""
+    heights = foot_heights(binding, carried, pelvis)
+    frames = len(pelvis)
+    if not heights or contacts is None:
+        return np.zeros(frames)
+    planted = np.asarray(contacts)[:, [[0, 1], [2, 3]]].max(axis=2) > 0.5
+    both = np.stack([heights.get(side, np.full(frames, np.inf)) for side in ("left", "right")], axis=1)
+    lowest = np.where(planted, both, np.inf).min(axis=1)
+    known = np.isfinite(lowest)
+    if not known.any():
+        return np.zeros(frames)
+    limit = SETTLE_LIMIT * binding.scale
+    error = np.clip(binding.floor - lowest[known], -limit, limit)
+    return np.interp(np.arange(frames), np.flatnonzero(known), error)
+
+
+def solve(binding, joints, contacts=None, feet_on_floor=False):
     """Blender pose-bone quaternions (T, 4) per mapped joint and locations (T, 3) per located joint. A rig other
     than the reference armature stands where it was at rest, its planted feet (contacts, else the lower foot) on
-    its own floor (the lowest point of its feet at rest)."""
+    its own floor (the lowest point of its feet at rest); feet_on_floor: frame by frame (the foot cleanup's
+    pelvis height), not only on average."""
     joints = np.ascontiguousarray(joints, dtype=np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (binding.skeleton.count, 3) or joints.shape[0] < 1:
         raise ModdmError(f"joint positions must have shape (frames, {binding.skeleton.count}, 3), got {joints.shape}")
@@ -128,6 +151,9 @@ def solve(binding, joints, contacts=None):
         binding.offset[2] = floor_offset(binding, carried, targets[:, 0], contacts)
         world_targets = world_targets + binding.offset
         targets = world_targets @ to_armature[:3, :3].T + to_armature[:3, 3]
+        if feet_on_floor:
+            world_targets[..., 2] += settle(binding, carried, targets[:, 0], contacts)[:, None]
+            targets = world_targets @ to_armature[:3, :3].T + to_armature[:3, 3]
     locations = {}
     for j in binding.located:
         a = binding.ancestor[j]
@@ -198,11 +224,12 @@ def write_pose(obj, name, frames, rotations, locations):
     return action
 
 
-def key_joints(scene, binding, joints, name, source_fps, frame_start=1, match_scene_fps=True, contacts=None):
+def key_joints(scene, binding, joints, name, source_fps, frame_start=1, match_scene_fps=True, contacts=None,
+               feet_on_floor=False):
     """Key (T, 22, 3) reference-axis joint positions onto the bound armature as a new action.
     match_scene_fps: set the scene to the motion's rate (one key per motion frame); otherwise resample
     the motion to the scene's rate. Sets the scene frame range to the motion. contacts: (T, 4) foot-contact
-    channels of the motion, which say where the feet stand on the rig's floor."""
+    channels of the motion, which say where the feet stand on the rig's floor (feet_on_floor: frame by frame)."""
     if match_scene_fps:
         scene.render.fps, scene.render.fps_base = int(source_fps), 1.0
     else:
@@ -210,7 +237,7 @@ def key_joints(scene, binding, joints, name, source_fps, frame_start=1, match_sc
         if contacts is not None:
             contacts = resample(np.asarray(contacts, dtype=np.float64)[:, :, None], source_fps, scene_fps)[:, :, 0]
         joints = resample(joints, source_fps, scene_fps)
-    rotations, locations = solve(binding, joints, contacts)
+    rotations, locations = solve(binding, joints, contacts, feet_on_floor)
     frames = frame_start + np.arange(joints.shape[0], dtype=np.float64)
     action = write_pose(binding.object, name, frames, {binding.mapping[j]: q for j, q in rotations.items()},
                         {binding.mapping[j]: v for j, v in locations.items()})
