@@ -274,8 +274,65 @@ def test_cleanup_keeps_limbs():
         assert out["floor_p95"] < 0.01, out
 
 
+def test_game_rig_mapped_by_shape():
+    out = measure("game", False)
+    binding = out["binding"]
+    assert binding.preset == "SHAPE", binding.preset
+    expected = {"pelvis": "Hips", "spine1": "Abdomen", "spine3": "Torso", "neck": "Neck", "head": "Head",
+                "left_hip": "UpperLeg.L", "left_knee": "LowerLeg.L", "left_ankle": "Foot.L", "left_foot": "Toe.L",
+                "right_hip": "UpperLeg.R", "right_ankle": "Foot.R", "left_collar": "Shoulder.L",
+                "left_shoulder": "UpperArm.L", "left_elbow": "LowerArm.L", "left_wrist": "Hand.L",
+                "right_collar": "Shoulder.R", "right_wrist": "Hand.R"}
+    for joint, bone in expected.items():
+        assert binding.mapping.get(J[joint]) == bone, (joint, binding.mapping.get(J[joint]))
+    assert binding.unmapped == ["spine2"], binding.unmapped
+    check(out, False)
+
+
+def test_shape_maps_known_rigs_too():
+    """By shape alone (names ignored) the preset rigs map as their names do."""
+    from moddm.retarget import find_mapping
+    for rig in ("mixamo", "unreal", "metarig"):
+        obj = RIGS[rig]()
+        by_name, _, _ = find_mapping(obj.data.bones.keys(), 'AUTO', skeleton)
+        by_shape, used, _ = find_mapping(obj.data.bones.keys(), 'SHAPE', skeleton, list(obj.data.bones),
+                                         np.array(obj.matrix_world))
+        assert used == 'SHAPE' and by_shape == by_name, (rig, {j: (by_name.get(j), by_shape.get(j)) for j in
+                                                               set(by_name) | set(by_shape)
+                                                               if by_name.get(j) != by_shape.get(j)})
+        bpy.data.objects.remove(obj)
+
+
+def test_unmappable_rig_message():
+    """A rig with no legs gets a message naming what is missing and how to fix it in the panel."""
+    data = bpy.data.armatures.new("snake")
+    obj = bpy.data.objects.new("snake", data)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode='EDIT')
+    parent = None
+    for i in range(6):
+        bone = data.edit_bones.new(f"Segment{i}")
+        bone.head, bone.tail = (0, -0.3 * i, 0.1), (0, -0.3 * (i + 1), 0.1)
+        bone.parent = parent
+        parent = bone
+    bpy.ops.object.mode_set(mode='OBJECT')
+    try:
+        RigBinding(obj, 'AUTO')
+    except generation.ModdmError as error:
+        message = str(error)
+    else:
+        raise AssertionError("a rig without legs must be refused")
+    print(f"  {message}")
+    assert "found no hips bone with two legs" in message and "missing: pelvis" in message
+    assert "moddm panel" in message and "Bone names" in message
+
+
 suite = Suite("test_retarget")
-for test in (test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs):
+suite.run(test_unmappable_rig_message)
+suite.run(test_shape_maps_known_rigs_too)
+for test in (test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs,
+             test_game_rig_mapped_by_shape):
     if have_generator():
         suite.run(test)
     else:
