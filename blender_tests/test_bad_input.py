@@ -124,7 +124,15 @@ def test_rig_without_pelvis():
     bpy.ops.object.mode_set(mode='EDIT')
     obj.data.edit_bones["pelvis"].name = "not_a_known_name"
     bpy.ops.object.mode_set(mode='OBJECT')
-    expect_report(bpy.ops.moddm.generate, "no bone for the pelvis")
+    bpy.context.scene.moddm.rig_preset = 'REFERENCE'
+    try:
+        expect_report(bpy.ops.moddm.generate, "no bone for the pelvis")
+    finally:
+        bpy.context.scene.moddm.rig_preset = 'AUTO'
+    # Auto maps the renamed bone by the rig's shape (the hips bone with both legs and the spine).
+    from moddm.retarget import RigBinding
+    binding = RigBinding(obj, 'AUTO')
+    assert binding.preset == 'SHAPE' and binding.mapping[0] == "not_a_known_name" and not binding.unmapped
 
 
 def test_missing_module():
