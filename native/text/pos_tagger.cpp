@@ -110,6 +110,15 @@ std::vector<TaggedWord> tag_caption(const std::string& caption, const WordNetLex
   return out;
 }
 
+std::vector<std::string> tag_tokens(const std::string& caption, const WordNetLexicon& lexicon) {
+  const std::vector<TaggedWord> tagged = tag_caption(caption, lexicon);
+  std::vector<std::string> out;
+  size_t next = 0;
+  for (const std::string& token : tokenize_caption(caption))
+    out.push_back(is_alphabetic_token(token) && next < tagged.size() ? tagged[next++].tag : std::string());
+  return out;
+}
+
 std::string humanml3d_token_line(const std::string& caption, const WordNetLexicon& lexicon) {
   std::string line;
   for (const TaggedWord& tw : tag_caption(caption, lexicon)) {

@@ -19,6 +19,9 @@ struct TaggedWord {
 // drops every token that is not purely alphabetic.
 std::vector<TaggedWord> tag_caption(const std::string& caption, const WordNetLexicon& lexicon);
 
+// The tag of every token of tokenize_caption(caption), "" for the numbers and punctuation tag_caption drops.
+std::vector<std::string> tag_tokens(const std::string& caption, const WordNetLexicon& lexicon);
+
 // The `word/POS ...` field of a HumanML3D text line (`caption#word/POS ...#start#end`), with lemmas for nouns
 // and verbs: "a person walks forward." -> "a/DET person/NOUN walk/VERB forward/ADV".
 std::string humanml3d_token_line(const std::string& caption, const WordNetLexicon& lexicon);

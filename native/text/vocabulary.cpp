@@ -1,9 +1,11 @@
 #include "text/vocabulary.h"
 
 #include <algorithm>
+#include <cctype>
 #include <map>
 #include <stdexcept>
 
+#include "text/pos_tagger.h"
 #include "text/tokenizer.h"
 
 namespace moddm {
@@ -93,46 +95,107 @@ std::string Vocabulary::most_frequent(const std::vector<std::string>& lemmas, co
         best_count = count(form);
       }
     }
+  // Irregular forms ("feet" for "foot", "ran" for "run"): vocabulary words WordNet takes back to a lemma.
+  for (size_t i = 4; i < words_.size(); ++i) {
+    const std::string& form = words_[i];
+    if (form == token || counts_[i] <= best_count || !is_alphabetic_token(form)) continue;
+    bool irregular = false;
+    for (PartOfSpeech pos : kAllPartsOfSpeech) {
+      for (const std::string& base : lexicon.base_forms(form, pos))
+        if (base != form && std::find(lemmas.begin(), lemmas.end(), base) != lemmas.end()) irregular = true;
+      if (irregular) break;
+    }
+    if (irregular) {
+      best = form;
+      best_count = counts_[i];
+    }
+  }
   return best;
 }
 
-WordMapping Vocabulary::map_with_wordnet(const std::string& token, const WordNetLexicon& lexicon) const {
+namespace {
+// The WordNet part of speech a caption's tag allows: one for an open-class tag, none for a closed-class one,
+// all for an unknown tag ("").
+std::vector<PartOfSpeech> parts_of_speech(const std::string& tag) {
+  if (tag.empty()) return {kAllPartsOfSpeech.begin(), kAllPartsOfSpeech.end()};
+  if (tag == "NOUN") return {PartOfSpeech::Noun};
+  if (tag == "VERB") return {PartOfSpeech::Verb};
+  if (tag == "ADJ") return {PartOfSpeech::Adjective};
+  if (tag == "ADV") return {PartOfSpeech::Adverb};
+  return {};
+}
+
+bool is_punctuation_token(const std::string& token) {
+  if (token.empty()) return false;
+  for (char c : token)
+    if (!std::ispunct(static_cast<unsigned char>(c))) return false;
+  return true;
+}
+}  // namespace
+
+WordMapping Vocabulary::map_with_wordnet(const std::string& token, const std::string& tag,
+                                         const WordNetLexicon& lexicon) const {
   // Readings of the token, the most frequent part of speech first.
   struct Reading {
     std::string lemma;
     PartOfSpeech pos;
     int tags;
   };
-  std::vector<Reading> readings;
+  std::vector<Reading> all, readings;
   for (PartOfSpeech pos : kAllPartsOfSpeech)
     for (const std::string& base : lexicon.base_forms(token, pos))
-      readings.push_back({base, pos, lexicon.tag_count(base, pos)});
-  std::stable_sort(readings.begin(), readings.end(), [](const Reading& a, const Reading& b) { return a.tags > b.tags; });
+      all.push_back({base, pos, lexicon.tag_count(base, pos)});
+  std::stable_sort(all.begin(), all.end(), [](const Reading& a, const Reading& b) { return a.tags > b.tags; });
+  const std::vector<PartOfSpeech> allowed = parts_of_speech(tag);
+  for (const Reading& r : all)
+    if (std::find(allowed.begin(), allowed.end(), r.pos) != allowed.end()) readings.push_back(r);
 
+  // The same word in another form is safe in any part of speech.
   std::vector<std::string> lemmas;
-  for (const Reading& r : readings) lemmas.push_back(r.lemma);
+  for (const Reading& r : all)
+    if (std::find(lemmas.begin(), lemmas.end(), r.lemma) == lemmas.end()) lemmas.push_back(r.lemma);
   if (std::string w = most_frequent(lemmas, token, lexicon); !w.empty()) return {token, w, "lemma"};
 
-  for (const Reading& r : readings)
-    for (const auto& sense : lexicon.synonym_sets(r.lemma, r.pos))
-      if (std::string w = most_frequent(sense, token, lexicon); !w.empty()) return {token, w, "synonym"};
-
-  for (int depth = 1; depth <= kMaxHypernymDepth; ++depth)
+  for (int depth = 0; depth <= kMaxHypernymDepth; ++depth)
     for (const Reading& r : readings)
-      for (const auto& hypernym : lexicon.hypernym_sets(r.lemma, r.pos, depth))
-        if (std::string w = most_frequent(hypernym, token, lexicon); !w.empty()) return {token, w, "hypernym"};
+      for (const auto& set : lexicon.backoff_sets(r.lemma, r.pos, depth))
+        if (std::string w = most_frequent(set, token, lexicon); !w.empty())
+          return {token, w, depth == 0 ? "synonym" : "hypernym"};
   return {};
 }
 
-Encoded Vocabulary::encode(const std::string& caption, const WordNetLexicon* lexicon) const {
+WordMapping Vocabulary::read_word(const std::string& token, const std::string& tag,
+                                  const WordNetLexicon* lexicon) const {
+  if (contains(token)) return {token, token, "exact"};
+  WordMapping m = lexicon ? map_with_wordnet(token, tag, *lexicon) : WordMapping{};
+  if (m.how.empty()) m = {token, kUnknown, "unknown"};
+  return m;
+}
+
+Encoded Vocabulary::encode(const std::string& caption, const WordNetLexicon* lexicon,
+                           bool drop_unknown_punctuation) const {
   Encoded out;
-  for (const std::string& token : tokenize_caption(caption)) {
+  const std::vector<std::string> tokens = tokenize_caption(caption);
+  std::vector<std::string> tags(tokens.size());
+  if (lexicon) {
+    bool any_unknown = false;
+    for (const std::string& token : tokens) any_unknown = any_unknown || !contains(token);
+    if (any_unknown) {
+      try {
+        tags = tag_tokens(caption, *lexicon);
+      } catch (const std::exception&) {
+        // Without the tagger's phrase table every part of speech is tried.
+      }
+    }
+  }
+  for (size_t k = 0; k < tokens.size(); ++k) {
+    const std::string& token = tokens[k];
     if (const int64_t i = id(token); i >= 0) {
       out.ids.push_back(i);
       continue;
     }
-    WordMapping m = lexicon ? map_with_wordnet(token, *lexicon) : WordMapping{};
-    if (m.how.empty()) m = {token, kUnknown, "unknown"};
+    if (drop_unknown_punctuation && is_punctuation_token(token)) continue;
+    WordMapping m = read_word(token, tags[k], lexicon);
     out.ids.push_back(id(m.mapped_to));
     out.mappings.push_back(std::move(m));
   }

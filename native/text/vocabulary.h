@@ -16,7 +16,7 @@ namespace moddm {
 struct WordMapping {
   std::string word;       // as tokenized
   std::string mapped_to;  // vocabulary word used instead ("<unk>" when none)
-  std::string how;        // "lemma", "synonym", "hypernym" or "unknown"
+  std::string how;        // "lemma", "synonym", "hypernym" or "unknown" ("exact" from read_word for a known word)
 };
 
 struct Encoded {
@@ -49,10 +49,18 @@ class Vocabulary {
   // Training-caption count of a word (0 for special tokens and absent words).
   int64_t count(const std::string& word) const;
 
-  // Search order for a token not in the vocabulary: its WordNet lemmas, synonyms of the lemmas (first sense
-  // with a vocabulary word, its most frequent one), hypernyms up to two levels up, else <unk>.
-  // Without a lexicon every such token is unknown.
-  Encoded encode(const std::string& caption, const WordNetLexicon* lexicon) const;
+  // Search order for a token not in the vocabulary: its WordNet lemmas (inflections and irregular forms of the
+  // same word, any part of speech), then, in the part of speech the caption gives the word (pos_tagger; none for
+  // closed-class words such as "down" or "up"), synonyms and hypernyms up to two levels up through
+  // WordNetLexicon::backoff_sets (body-motion senses, else the first sense; no hierarchy roots), the most
+  // frequent vocabulary word of the first set holding one; else <unk>: an unrelated word would be worse.
+  // Without a lexicon every such token is unknown. drop_unknown_punctuation leaves out tokens of punctuation
+  // only that the vocabulary lacks ("." in "a person walks forward."), which would otherwise read as <unk>.
+  Encoded encode(const std::string& caption, const WordNetLexicon* lexicon, bool drop_unknown_punctuation = false) const;
+
+  // How one token is read with the tag the caption gives it ("NOUN", "VERB", "ADJ", "ADV", a closed-class tag, or
+  // "" for unknown: every part of speech): {token, token, "exact"} when the vocabulary has it, else as encode().
+  WordMapping read_word(const std::string& token, const std::string& tag, const WordNetLexicon* lexicon) const;
 
   // {"format": "moddm-vocabulary", "version": 1, "min_count": n, "words": [...], "counts": [...]}.
   nlohmann::json to_json() const;
@@ -62,7 +70,7 @@ class Vocabulary {
  private:
   void add(const std::string& word, int64_t count);
   // The vocabulary word for `token` via WordNet, or an empty mapping.
-  WordMapping map_with_wordnet(const std::string& token, const WordNetLexicon& lexicon) const;
+  WordMapping map_with_wordnet(const std::string& token, const std::string& tag, const WordNetLexicon& lexicon) const;
   // Most frequent vocabulary word among `lemmas` and their inflections, other than `token`; "" for none.
   std::string most_frequent(const std::vector<std::string>& lemmas, const std::string& token,
                             const WordNetLexicon& lexicon) const;

@@ -70,6 +70,13 @@ bool motion_sense(int lex_file, PartOfSpeech pos) {
   return false;
 }
 
+// The narrower set WordNet back-off accepts: noun.act ("leg, stage: a section of a journey") is left out.
+bool body_motion_sense(int lex_file, PartOfSpeech pos) {
+  if (pos == PartOfSpeech::Verb) return lex_file == 38 || lex_file == 29 || lex_file == 35;
+  if (pos == PartOfSpeech::Noun) return lex_file == 8;
+  return false;
+}
+
 bool ends_with(const std::string& s, const char* suffix) {
   const size_t n = std::char_traits<char>::length(suffix);
   return s.size() >= n && s.compare(s.size() - n, n, suffix) == 0;
@@ -115,8 +122,10 @@ WordNetLexicon::WordNetLexicon(const std::string& directory) : directory_(direct
       next_field(f);
       const int p_cnt = std::atoi(f);
       for (int k = 0; k < p_cnt + 2; ++k) next_field(f);  // pointer symbols, sense_cnt, tagsense_cnt
+      const int tagged = std::atoi(f);
       if (synset_cnt <= 0 || p >= end) return;
       IndexEntry entry;
+      entry.tagged = tagged;
       entry.offsets.reserve(synset_cnt);
       for (int k = 0; k < synset_cnt; ++k) {
         if (next_field(f) == 0) return;
@@ -272,6 +281,45 @@ std::vector<std::vector<std::string>> WordNetLexicon::hypernym_sets(const std::s
   }
   std::vector<std::vector<std::string>> out;
   for (uint32_t offset : level) out.push_back(synset(offset, pos).words);
+  return out;
+}
+
+std::vector<uint32_t> WordNetLexicon::backoff_senses(const std::string& lemma, PartOfSpeech pos) const {
+  const IndexEntry* entry = find(lemma, pos);
+  if (!entry || entry->offsets.empty()) return {};
+  std::vector<uint32_t> motion, tagged_motion;
+  for (size_t k = 0; k < entry->offsets.size(); ++k)
+    if (body_motion_sense(synset(entry->offsets[k], pos).lex_file, pos)) {
+      motion.push_back(entry->offsets[k]);
+      if (int(k) < entry->tagged) tagged_motion.push_back(entry->offsets[k]);
+    }
+  if (!tagged_motion.empty()) return tagged_motion;
+  if (motion.empty()) motion.push_back(entry->offsets.front());
+  return motion;
+}
+
+std::vector<std::vector<std::string>> WordNetLexicon::backoff_sets(const std::string& lemma, PartOfSpeech pos,
+                                                                  int depth) const {
+  if (depth < 0) return {};
+  std::lock_guard<std::mutex> lock(cache_mutex_);
+  const std::string self = display_of(key_of(lemma));
+  std::vector<uint32_t> level = backoff_senses(lemma, pos);
+  for (int d = 0; d < depth && !level.empty(); ++d) {
+    std::vector<uint32_t> next;
+    for (uint32_t offset : level)
+      for (uint32_t h : synset(offset, pos).hypernyms)
+        if (std::find(next.begin(), next.end(), h) == next.end()) next.push_back(h);
+    level = std::move(next);
+  }
+  std::vector<std::vector<std::string>> out;
+  for (uint32_t offset : level) {
+    const Synset& s = synset(offset, pos);
+    if (depth > 0 && s.hypernyms.empty()) continue;  // a root: "move", "travel", "entity"
+    std::vector<std::string> words;
+    for (const std::string& w : s.words)
+      if (w != self) words.push_back(w);
+    out.push_back(std::move(words));
+  }
   return out;
 }
 

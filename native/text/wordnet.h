@@ -54,9 +54,21 @@ class WordNetLexicon {
   // The same words grouped by hypernym synset, in the order of the senses they were reached from.
   std::vector<std::vector<std::string>> hypernym_sets(const std::string& lemma, PartOfSpeech pos, int depth = 1) const;
 
+  // The sets a word may be read through when a vocabulary lacks it (Vocabulary::encode), stricter than the two
+  // above so that a word is never read as an unrelated one: only its senses about the body in motion (verb.motion,
+  // verb.body, verb.contact; noun.body) when it has any (only those seen in WordNet's sense-tagged corpus when one
+  // of them was: "sit" is never the rare "seat, sit: show to a seat", a kind of "put"), else only its first (most
+  // frequent) sense, so "leg" is a
+  // limb and never the "leg, stage" of a journey. depth 0: the other words of those synsets; depth d >= 1: the
+  // words of the synsets d hypernym links above them, without the roots of WordNet's hierarchies (the verbs
+  // "move", "travel", "act", the noun "entity"), which are too general to stand for the word ("jump" is not
+  // "move").
+  std::vector<std::vector<std::string>> backoff_sets(const std::string& lemma, PartOfSpeech pos, int depth) const;
+
  private:
   struct IndexEntry {
     std::vector<uint32_t> offsets;  // synsets in WordNet's sense order (most frequent first)
+    int tagged = 0;                  // the first `tagged` senses were seen in the semantic concordance
   };
   struct Synset {
     int lex_file = 0;
@@ -66,6 +78,7 @@ class WordNetLexicon {
 
   const IndexEntry* find(const std::string& lemma, PartOfSpeech pos) const;
   std::vector<uint32_t> ranked_senses(const std::string& lemma, PartOfSpeech pos) const;
+  std::vector<uint32_t> backoff_senses(const std::string& lemma, PartOfSpeech pos) const;
   const Synset& synset(uint32_t offset, PartOfSpeech pos) const;
 
   std::string directory_;

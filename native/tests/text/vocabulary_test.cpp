@@ -124,6 +124,70 @@ TEST(Vocabulary, EncodeMapsOutOfVocabularyWordsThroughWordNet) {
   EXPECT_EQ(next, e.mappings.size());
 }
 
+// The vocabulary of the shipped Bandai-Namco model (models/default), the words that matter here.
+Vocabulary bandai_like_vocabulary() {
+  return Vocabulary::build({"a person walks forward", "a person walks forward", "a person walk ahead",
+                            "someone runs forward", "the man waves the left hand", "a person raises both hands up",
+                            "a woman kicks", "a person moves, gloomy", "the figure performs on a stage",
+                            "a person is walking with heavy feet", "a man puts his hands up"},
+                           1);
+}
+
+// Real prompts that the first back-off misread: the part of speech the prompt gives a word, senses near motion,
+// and <unk> rather than an unrelated word.
+TEST(Vocabulary, BackoffRespectsThePartOfSpeechAndRefusesUnrelatedWords) {
+  REQUIRE_WORDNET(wn);
+  const Vocabulary v = bandai_like_vocabulary();
+  // "down" is a direction here (the tagger's ADP), never the adjective "gloomy"; "jumps" is not "moves".
+  Encoded e = v.encode("a person jumps up and down", wn);
+  ASSERT_NE(mapping_of(e, "down"), nullptr);
+  EXPECT_EQ(mapping_of(e, "down")->mapped_to, "<unk>");
+  ASSERT_NE(mapping_of(e, "jumps"), nullptr);
+  EXPECT_EQ(mapping_of(e, "jumps")->mapped_to, "<unk>");
+  // "leg" is a limb, not the "stage" of a journey.
+  e = v.encode("kicks with the right leg", wn);
+  ASSERT_NE(mapping_of(e, "leg"), nullptr);
+  EXPECT_EQ(mapping_of(e, "leg")->mapped_to, "<unk>");
+  e = v.encode("someone does a cartwheel", wn);
+  ASSERT_NE(mapping_of(e, "cartwheel"), nullptr);
+  EXPECT_EQ(mapping_of(e, "cartwheel")->mapped_to, "<unk>");
+  e = v.encode("a person sits down on a chair", wn);
+  ASSERT_NE(mapping_of(e, "sits"), nullptr);
+  EXPECT_EQ(mapping_of(e, "sits")->mapped_to, "<unk>");  // not "puts"
+  ASSERT_NE(mapping_of(e, "chair"), nullptr);
+  EXPECT_EQ(mapping_of(e, "chair")->mapped_to, "<unk>");
+  // Good mappings stay: a hypernym near motion, an irregular plural, an inflection.
+  e = v.encode("a person strolls with one foot", wn);
+  ASSERT_NE(mapping_of(e, "strolls"), nullptr);
+  EXPECT_EQ(mapping_of(e, "strolls")->mapped_to, "walks");
+  EXPECT_EQ(mapping_of(e, "strolls")->how, "hypernym");
+  ASSERT_NE(mapping_of(e, "foot"), nullptr);
+  EXPECT_EQ(mapping_of(e, "foot")->mapped_to, "feet");
+  EXPECT_EQ(mapping_of(e, "foot")->how, "lemma");
+  e = v.encode("a man waved", wn);
+  ASSERT_NE(mapping_of(e, "waved"), nullptr);
+  EXPECT_EQ(mapping_of(e, "waved")->mapped_to, "waves");
+  // read_word: a known word as itself; the tag decides the part of speech.
+  EXPECT_EQ(v.read_word("walks", "VERB", wn).how, "exact");
+  EXPECT_EQ(v.read_word("down", "ADP", wn).mapped_to, "<unk>");
+}
+
+TEST(Vocabulary, EncodeCanDropPunctuationTheVocabularyLacks) {
+  const Vocabulary v = Vocabulary::build({"a person walks forward , then turns"}, 1);
+  const Encoded plain = v.encode("a person walks forward", nullptr, true);
+  const Encoded stop = v.encode("A person walks forward.", nullptr, true);
+  EXPECT_EQ(stop.ids, plain.ids);
+  EXPECT_TRUE(stop.mappings.empty());
+  // Punctuation the vocabulary has is kept; without the option "." reads as <unk>, as training encodes.
+  EXPECT_EQ(v.encode("walks forward, then turns!", nullptr, true).ids,
+            (std::vector<int64_t>{v.id("walks"), v.id("forward"), v.id(","), v.id("then"), v.id("turns")}));
+  const Encoded kept = v.encode("a person walks forward.", nullptr);
+  ASSERT_EQ(kept.ids.size(), plain.ids.size() + 1);
+  EXPECT_EQ(kept.ids.back(), Vocabulary::kUnknownId);
+  // Words are never dropped.
+  EXPECT_EQ(v.encode("a person xyzzy", nullptr, true).ids.back(), Vocabulary::kUnknownId);
+}
+
 TEST(Vocabulary, SynonymMappingPrefersTheFrequentVocabularyWord) {
   REQUIRE_WORDNET(wn);
   // "leap" shares a synset with "jump"; the captions have "jumps" (twice) but not "jump"; "runs" (twice)

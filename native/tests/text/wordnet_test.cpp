@@ -67,6 +67,37 @@ TEST(WordNet, SynonymsAndHypernyms) {
   EXPECT_TRUE(wn->synonyms("xyzzy", PartOfSpeech::Verb).empty());
 }
 
+// What Vocabulary::encode may read a word through: body-motion senses, else the first sense; no hierarchy roots.
+TEST(WordNet, BackoffSetsKeepToTheWordsSenseNearMotion) {
+  REQUIRE_WORDNET(wn);
+  auto flat = [&](const std::string& lemma, PartOfSpeech pos, int depth) {
+    std::vector<std::string> out;
+    for (const auto& set : wn->backoff_sets(lemma, pos, depth)) out.insert(out.end(), set.begin(), set.end());
+    return out;
+  };
+  // "leg, stage" is a part of a journey (noun.act); the limb senses of "leg" never lead there.
+  EXPECT_TRUE(has(wn->synonyms("leg", PartOfSpeech::Noun), "stage"));
+  EXPECT_FALSE(has(flat("leg", PartOfSpeech::Noun, 0), "stage"));
+  EXPECT_TRUE(has(flat("leg", PartOfSpeech::Noun, 1), "limb"));
+  // "down" as an adjective: only its first sense, never "low in spirits".
+  EXPECT_TRUE(has(wn->synonyms("down", PartOfSpeech::Adjective), "gloomy"));
+  EXPECT_FALSE(has(flat("down", PartOfSpeech::Adjective, 0), "gloomy"));
+  // "jump" reaches only the root verb "move" one level up, which is refused; "stroll" still reaches "walk".
+  EXPECT_TRUE(has(wn->hypernyms("jump", PartOfSpeech::Verb), "move"));
+  EXPECT_FALSE(has(flat("jump", PartOfSpeech::Verb, 1), "move"));
+  EXPECT_TRUE(has(flat("stroll", PartOfSpeech::Verb, 1), "walk"));
+  EXPECT_TRUE(has(flat("leap", PartOfSpeech::Verb, 0), "jump"));
+  EXPECT_TRUE(has(flat("sprint", PartOfSpeech::Verb, 1), "run"));
+  // No motion sense: the first sense only ("chair" is a seat, not a chairman).
+  EXPECT_TRUE(has(flat("chair", PartOfSpeech::Noun, 1), "seat"));
+  EXPECT_FALSE(has(flat("chair", PartOfSpeech::Noun, 0), "chairman"));
+  // "sit" keeps to its frequent senses: never "seat, sit: show to a seat", a kind of "put".
+  EXPECT_TRUE(has(wn->hypernyms("sit", PartOfSpeech::Verb), "put"));
+  EXPECT_FALSE(has(flat("sit", PartOfSpeech::Verb, 1), "put"));
+  EXPECT_TRUE(has(flat("sit", PartOfSpeech::Verb, 1), "change posture"));
+  EXPECT_TRUE(wn->backoff_sets("xyzzy", PartOfSpeech::Verb, 0).empty());
+}
+
 TEST(WordNet, MissingDatabaseSaysWhatToInstall) {
   try {
     WordNetLexicon lexicon("/nonexistent/wordnet");
