@@ -172,11 +172,22 @@ def loaded_limits(model_dir):
 
 
 def word_report(model_dir):
-    """How the last prompt's words outside the model's vocabulary were read ("" when all were known)."""
-    mappings = getattr(generator(model_dir), "last_word_mappings", [])
+    """How the last prompt's words outside the model's vocabulary were read, then what the model never or rarely saw
+    in training (the coverage report: "warning: 'cartwheel' never appears in this model's training captions; ...";
+    "" when all were known and common)."""
+    model = generator(model_dir)
+    mappings = getattr(model, "last_word_mappings", [])
     words = [f"'{m['word']}' as '{m['mapped_to']}'" if m["mapped_to"] not in ("", "<unk>") else f"'{m['word']}' unknown"
              for m in mappings]
-    return f"words read: {', '.join(words)}" if words else ""
+    parts = [f"words read: {', '.join(words)}"] if words else []
+    for clause in getattr(model, "last_coverage", []):
+        parts += [f"{w['severity']}: {w['message']}" for w in clause["words"] if w["message"]]
+    return "; ".join(parts)
+
+
+def report_level(report):
+    """The Blender report type of an operator's report: 'WARNING' when the coverage report warns."""
+    return 'WARNING' if "warning: " in report else 'INFO'
 
 
 def action_name(prompt, index=0, count=1):

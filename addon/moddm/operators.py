@@ -95,7 +95,7 @@ class _BackgroundGeneration:
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, f"{report} ({time.perf_counter() - started:.1f} s)")
+        self.report({generation.report_level(report)}, f"{report} ({time.perf_counter() - started:.1f} s)")
         return {'FINISHED'}
 
     def invoke(self, context, _event):
@@ -156,7 +156,7 @@ class _BackgroundGeneration:
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self.report({'INFO'}, report)
+        self.report({generation.report_level(report)}, report)
         return {'FINISHED'}
 
 

@@ -116,10 +116,19 @@ int run(const std::vector<std::string>& all_args) {
   if (segments.size() > 1)
     for (const auto& s : segments)
       std::fprintf(stderr, "segment %.1f s: \"%s\"\n", double(s.tokens) * seconds_per_token, s.prompt.c_str());
-  for (const auto& s : segments)
+  std::vector<moddm::ClauseCoverage> coverage;
+  for (size_t k = 0; k < segments.size(); ++k) {
+    const auto& s = segments[k];
     for (const auto& m : generator->encode_prompt(s.prompt).mappings)
       std::fprintf(stderr, "word \"%s\" is not in the model's vocabulary: read as \"%s\" (%s)\n", m.word.c_str(),
                    m.mapped_to.c_str(), m.how.c_str());
+    // What the model never or rarely saw in training, per clause.
+    coverage.push_back(generator->clause_coverage(s.prompt));
+    for (const auto& w : coverage.back().words)
+      if (!w.message.empty())
+        std::fprintf(stderr, "%s%s: %s\n", w.severity.c_str(),
+                     segments.size() > 1 ? (" (segment " + std::to_string(k + 1) + ")").c_str() : "", w.message.c_str());
+  }
   const int64_t steps = int64_t(moddm::sampling_steps(generator->schedule().steps(), req.sampling.steps).size());
   moddm::ProgressBar bar("generate", steps * int64_t(windows.size()));
   auto result = generator->generate(req, bar.callback());
@@ -147,8 +156,11 @@ int run(const std::vector<std::string>& all_args) {
           segment_list.push_back({{"prompt", seg.prompt},
                                   {"first_frame", seg.first_token * result.frames_per_token},
                                   {"frames", seg.tokens * result.frames_per_token}});
+        nlohmann::json coverage_list = nlohmann::json::array();
+        for (const auto& c : coverage) coverage_list.push_back(moddm::to_json(c));
         nlohmann::json j = {{"prompt", req.prompt},
                             {"segments", segment_list},
+                            {"coverage", coverage_list},
                             {"new_frames", {result.new_begin(), result.new_end()}},
                             {"seconds", seconds},
                             {"fps", fps},

@@ -4,16 +4,30 @@
 #include "cli/command.h"
 #include "models/motion_generator.h"
 #include "models/vqvae.h"
+#include "text/coverage.h"
+#include "training/motion_dataset.h"
 
 namespace fs = std::filesystem;
 
 namespace {
 
+// Training-caption counts of every word from DATA_DIR's train split (texts/<id>.txt of the ids in train.txt),
+// for a model trained before `train diffusion` stored them.
+moddm::CaptionWordCounts counts_from_data(const std::string& data_dir) {
+  std::vector<std::string> captions;
+  for (const std::string& id : moddm::read_split_ids(data_dir, "train"))
+    for (const moddm::Caption& caption : moddm::read_captions((fs::path(data_dir) / "texts" / (id + ".txt")).string()))
+      captions.push_back(caption.text);
+  moddm::CaptionWordCounts counts = moddm::count_caption_words(captions);
+  counts.source = "moddm model export --word-counts-from " + data_dir + " (train split)";
+  return counts;
+}
+
 // Copies the two stages of a trained model directory without its checkpoints and token caches, optionally
 // with float16 weights: what `models/default` ships.
 int export_model(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"half"});
-  args.allow_only({"model", "out", "half", "guidance", "truncation"});
+  args.allow_only({"model", "out", "half", "guidance", "truncation", "word-counts-from"});
   const std::string src = args.require("model"), dst = args.require("out");
   if (fs::exists(dst) && fs::weakly_canonical(src) == fs::weakly_canonical(dst))
     throw std::invalid_argument("--out must differ from --model");
@@ -25,9 +39,23 @@ int export_model(const std::vector<std::string>& argv) {
   // Validated before anything is written, so that a bad value leaves no half-exported directory.
   diffusion->set_sampling_defaults(args.get_double("guidance", diffusion->config().default_guidance),
                                    args.get_double("truncation", diffusion->config().default_truncation));
+  nlohmann::json training = manifest.value("training", nlohmann::json::object());
+  if (args.has("word-counts-from")) {
+    moddm::CaptionWordCounts counts = counts_from_data(args.get("word-counts-from", ""));
+    // Only the vocabulary's words: those the model can read.
+    std::map<std::string, int64_t> known;
+    for (const auto& [word, n] : counts.words)
+      if (vocabulary.contains(word)) known[word] = n;
+    counts.words = known;
+    const int64_t trained = training.value("train_captions", int64_t(0));
+    if (trained > 0 && trained != counts.captions)
+      std::fprintf(stderr, "warning: %lld training captions counted, the model's summary says it trained on %lld: "
+                   "is this the data it was trained on?\n", (long long)counts.captions, (long long)trained);
+    training["word_counts"] = counts.to_json();
+  }
   moddm::save_vqvae(dst, tokenizer.model(), tokenizer.mean(), tokenizer.std(),
                     tokenizer.manifest().value("training", nlohmann::json::object()), half);
-  moddm::save_diffusion(dst, diffusion, vocabulary, manifest.value("training", nlohmann::json::object()), half);
+  moddm::save_diffusion(dst, diffusion, vocabulary, training, half);
   // Loading the copy checks that both stages fit together.
   moddm::MotionGenerator::load(dst);
   uintmax_t bytes = 0;
@@ -41,7 +69,9 @@ int export_model(const std::vector<std::string>& argv) {
 
 const moddm::cli::RegisterCommand reg("model export",
                                       "copy a trained model (both stages) without training files: --model SRC "
-                                      "--out DST [--half] [--guidance s] [--truncation r] (the model's sampling defaults)",
+                                      "--out DST [--half] [--guidance s] [--truncation r] (the model's sampling defaults) "
+                                      "[--word-counts-from DATA] (store each word's training-caption count from "
+                                      "DATA's train split, for the coverage report)",
                                       export_model);
 
 }  // namespace

@@ -142,6 +142,14 @@ MotionGenerator::MotionGenerator(std::string dir, MotionTokenizer tokenizer, Mot
   } catch (const std::exception&) {
     lexicon_ = nullptr;
   }
+  const nlohmann::json training = manifest_.value("training", nlohmann::json::object());
+  if (training.is_object() && training.contains("word_counts")) {
+    try {
+      word_counts_ = CaptionWordCounts::from_json(training["word_counts"]);
+    } catch (const std::exception& e) {
+      throw std::runtime_error((fs::path(dir_) / kDiffusionManifest).string() + ": " + e.what());
+    }
+  }
 }
 
 std::shared_ptr<MotionGenerator> MotionGenerator::load(const std::string& model_dir) {
@@ -177,7 +185,21 @@ SamplingOptions MotionGenerator::default_sampling() const {
   return options;
 }
 
-Encoded MotionGenerator::encode_prompt(const std::string& prompt) const { return vocabulary_.encode(prompt, lexicon_); }
+Encoded MotionGenerator::encode_prompt(const std::string& prompt) const {
+  return vocabulary_.encode(prompt, lexicon_, /*drop_unknown_punctuation=*/true);
+}
+
+ClauseCoverage MotionGenerator::clause_coverage(const std::string& clause) const {
+  return moddm::clause_coverage(clause, vocabulary_, word_counts_, lexicon_);
+}
+
+std::vector<ClauseCoverage> MotionGenerator::coverage(const std::string& prompt) const {
+  std::vector<std::string> clauses = split_clauses(prompt, lexicon_);
+  if (clauses.size() <= 1) clauses = {prompt};  // one clause is read exactly as written
+  std::vector<ClauseCoverage> out;
+  for (const std::string& clause : clauses) out.push_back(clause_coverage(clause));
+  return out;
+}
 
 int64_t MotionGenerator::tokens_for_seconds(double seconds) const {
   if (!std::isfinite(seconds) || seconds <= 0.0 || seconds > kMaxTimelineSeconds + 1e-9) {
@@ -326,6 +348,7 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
     both_of.push_back(model_->condition(ids));
     unconditional.push_back(encoded.ids.empty());
     for (WordMapping& m : encoded.mappings) result.word_mappings.push_back(std::move(m));
+    result.coverage.push_back(clause_coverage(segment.prompt));
   }
   const int64_t steps = int64_t(sampling_steps(schedule_.steps(), request.sampling.steps).size());
   const int64_t all_steps = steps * int64_t(windows.size());

@@ -15,6 +15,7 @@
 #include "models/text_encoder.h"
 #include "models/vqvae.h"
 #include "motion/progress.h"
+#include "text/coverage.h"
 #include "text/vocabulary.h"
 
 namespace moddm {
@@ -125,6 +126,7 @@ struct GenerationResult {
   torch::Tensor tokens;    // [count, frames / 4] int64: the given `before` tokens, the new ones, the given `after`
   std::vector<WordMapping> word_mappings;  // words read through WordNet (or unknown), over all segments
   std::vector<PlannedSegment> segments;
+  std::vector<ClauseCoverage> coverage;  // per segment: its content words the model saw rarely or never
   int64_t before_tokens = 0, after_tokens = 0;
   int64_t frames_per_token = 4;
   // Frames [new_begin, new_end) of `features` hold the new motion.
@@ -147,8 +149,15 @@ class MotionGenerator {
   // The sampling windows of a request, as generate() runs them.
   std::vector<TimelineWindow> plan_windows(const GenerationRequest& request) const;
 
-  // The caption as the model reads it.
+  // The caption as the model reads it; punctuation the vocabulary lacks is left out ("walks forward." reads as
+  // "walks forward"), other unknown words are mapped through WordNet or read as <unk>.
   Encoded encode_prompt(const std::string& prompt) const;
+  // How well the model knows the content words of each clause of `prompt` (split as plan_segments splits it),
+  // from the training-caption counts in diffusion.json ("training"."word_counts").
+  std::vector<ClauseCoverage> coverage(const std::string& prompt) const;
+  ClauseCoverage clause_coverage(const std::string& clause) const;
+  // Empty for a model exported without them (then the vocabulary's token counts stand in).
+  const CaptionWordCounts& word_counts() const { return word_counts_; }
   // Whole tokens for a duration (seconds * fps / frames_per_token, rounded, at least 1); throws
   // std::invalid_argument for a duration that is not positive or longer than kMaxTimelineSeconds.
   int64_t tokens_for_seconds(double seconds) const;
@@ -175,6 +184,7 @@ class MotionGenerator {
   MotionTokenizer tokenizer_;
   mutable MotionDiffusion model_;
   Vocabulary vocabulary_;
+  CaptionWordCounts word_counts_;
   nlohmann::json manifest_;
   MaskAndReplaceSchedule schedule_;
   const WordNetLexicon* lexicon_ = nullptr;  // null when WordNet is not installed: unknown words stay <unk>

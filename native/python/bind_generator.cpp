@@ -32,11 +32,20 @@ py::list mapping_list(const std::vector<moddm::WordMapping>& mappings) {
   return out;
 }
 
+// [{'prompt', 'captions', 'words': [{'word', 'tag', 'read_as', 'how', 'captions', 'level', 'action', 'severity',
+// 'message'}]}] for Python: one entry per clause.
+py::list coverage_list(const std::vector<moddm::ClauseCoverage>& clauses) {
+  py::list out;
+  for (const auto& c : clauses) out.append(to_python(moddm::to_json(c)));
+  return out;
+}
+
 // The generator with the word mappings and the timeline of its last generation (read by `last_word_mappings`
 // and `last_plan`).
 struct PyGenerator {
   std::shared_ptr<moddm::MotionGenerator> generator;
   std::vector<moddm::WordMapping> last_mappings;
+  std::vector<moddm::ClauseCoverage> last_coverage;
   py::object last_plan;  // a dict after the first generation (a null handle needs no GIL at construction)
   py::object last_tokens;
 };
@@ -106,6 +115,7 @@ py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double
     result = self.generator->generate(req, fn);
   }
   self.last_mappings = result.word_mappings;
+  self.last_coverage = result.coverage;
   self.last_plan = plan_dict(result);
   auto tokens = result.tokens.contiguous();
   py::array_t<int64_t> token_array({tokens.size(0), tokens.size(1)});
@@ -192,6 +202,12 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
           },
           "words of the last prompt that were not in the vocabulary: [{'word', 'mapped_to', 'how'}]")
       .def_property_readonly(
+          "last_coverage", [](const PyGenerator& g) { return coverage_list(g.last_coverage); },
+          "how well the model knows the content words of the last prompt, per segment: [{'prompt', 'captions', "
+          "'words': [{'word', 'tag', 'read_as', 'how', 'captions' (training captions with read_as), 'level' "
+          "('common', 'rare': fewer than 10 captions, 'unseen'), 'action' (the clause's main verb), 'severity' "
+          "('warning', 'note', ''), 'message'}]}]")
+      .def_property_readonly(
           "last_plan", [](const PyGenerator& g) { return g.last_plan ? g.last_plan : py::none(); },
           "the timeline of the last generation: {'segments': [{'prompt', 'first_frame', 'frames'}], 'new_frames': "
           "(begin, end), 'before_frames', 'after_frames', 'tokens'}")
@@ -211,5 +227,11 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
       "the segments [(caption, seconds)] a prompt is generated as: its clauses in time order sharing `seconds`")
       .def("word_mappings", [](const PyGenerator& g, const std::string& prompt) {
         return mapping_list(g.generator->encode_prompt(prompt).mappings);
-      }, py::arg("prompt"), "how the model would read the words of `prompt` it does not know");
+      }, py::arg("prompt"), "how the model would read the words of `prompt` it does not know")
+      .def("coverage", [](const PyGenerator& g, const std::string& prompt) {
+        return coverage_list(g.generator->coverage(prompt));
+      }, py::arg("prompt"), "how well the model knows the content words of each clause of `prompt` (as last_coverage)")
+      .def_property_readonly("word_counts", [](const PyGenerator& g) {
+        return to_python(g.generator->word_counts().to_json());
+      }, "training captions per vocabulary word stored in the model: {'captions', 'source', 'words'}");
 });

@@ -1,0 +1,72 @@
+// How well a model knows the words of a prompt: per vocabulary word, the number of training captions that
+// contain it (stored in the model file), and for each content word of a prompt (noun, verb, adjective, adverb by
+// pos_tagger) whether the model saw it in training, rarely or not at all, with a plain message for the user.
+#pragma once
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "text/vocabulary.h"
+#include "text/wordnet.h"
+
+namespace moddm {
+
+// A word in fewer training captions than this is "rare": the model has seen it a handful of times and may not
+// follow it (for the Bandai-Namco model, whose captions come in mirrored pairs, 5 recordings' captions or fewer:
+// "kicks", "kick"); in none it is "unseen".
+inline constexpr int64_t kRareCaptionCount = 10;
+
+// Training captions containing each word (each caption counts a word once).
+struct CaptionWordCounts {
+  int64_t captions = 0;                 // training captions counted
+  std::map<std::string, int64_t> words; // word -> captions containing it (words in no caption are absent)
+  std::string source;                   // where the counts come from, e.g. "train diffusion" or a data directory
+
+  bool empty() const { return captions == 0; }
+  int64_t count(const std::string& word) const;
+  // {"captions": n, "source": "...", "words": {"walks": 1680, ...}}
+  nlohmann::json to_json() const;
+  // Throws std::runtime_error for malformed counts.
+  static CaptionWordCounts from_json(const nlohmann::json& j);
+};
+
+// Counts over caption texts (tokenize_caption tokens).
+CaptionWordCounts count_caption_words(const std::vector<std::string>& captions);
+// Counts over captions already encoded with `vocabulary` (special tokens and <unk> not counted).
+CaptionWordCounts count_caption_words(const std::vector<std::vector<int64_t>>& captions, const Vocabulary& vocabulary);
+
+struct WordCoverage {
+  std::string word;      // as in the prompt
+  std::string tag;       // NOUN VERB ADJ ADV ("" without WordNet)
+  std::string read_as;   // the vocabulary word the model reads ("<unk>" when none)
+  std::string how;       // "exact", "lemma", "synonym", "hypernym" or "unknown"
+  int64_t captions = 0;  // training captions containing read_as
+  std::string level;     // "common", "rare" or "unseen"
+  bool action = false;   // the clause's main verb (or the noun after a light verb: "does a cartwheel")
+  std::string severity;  // "warning" (the action unseen), "note" (other unseen or rare words), "" (common)
+  std::string message;   // what to tell the user ("" for a common word)
+};
+
+struct ClauseCoverage {
+  std::string prompt;               // the clause as the model reads it
+  std::vector<WordCoverage> words;  // its content words in order
+  int64_t captions = 0;             // training captions the counts cover (0: the model has none, see below)
+};
+
+// The content words of `clause` with their coverage. Without caption counts (models exported before they were
+// stored) the vocabulary's token counts stand in. Without WordNet (no tagger) every alphabetic word the
+// vocabulary lacks is reported as unseen and none is an action.
+ClauseCoverage clause_coverage(const std::string& clause, const Vocabulary& vocabulary, const CaptionWordCounts& counts,
+                               const WordNetLexicon* lexicon);
+
+// The messages of the words that have one, in order.
+std::vector<std::string> coverage_messages(const ClauseCoverage& clause);
+
+// {"prompt", "captions", "words": [{"word", "tag", "read_as", "how", "captions", "level", "action", "severity",
+// "message"}]}
+nlohmann::json to_json(const ClauseCoverage& clause);
+
+}  // namespace moddm
