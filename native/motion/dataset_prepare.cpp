@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -47,11 +48,14 @@ struct SourceClip {
   std::string content, style;  // labels (Bandai-Namco layout)
   std::string split;           // given by the captions file; empty: chosen by split_for_recording
   FileInfo info;
+  size_t source = 0;           // index of its source folder
 };
 
 struct ClipRecord {
   std::string id, split, recording, content, style;
   int64_t first_frame = 0, last_frame = 0, rows = 0;
+  size_t source = 0;
+  std::string file;  // the motion file, for errors
 };
 
 uint64_t fnv1a(const std::string& s, uint64_t seed) {
@@ -253,11 +257,11 @@ const LabelSet* labels_for(const fs::path& clip, std::map<fs::path, LabelSet>& c
   return nullptr;
 }
 
-std::vector<SourceClip> discover_sources(const PrepareOptions& options, std::vector<SkippedFile>& skipped) {
-  const fs::path source(options.source_dir);
+std::vector<SourceClip> discover_sources(const fs::path& source, const std::string& captions_option,
+                                        std::vector<SkippedFile>& skipped) {
   if (!fs::is_directory(source))
-    throw std::runtime_error(options.source_dir + ": not a folder; give a folder of .bvh files");
-  fs::path captions_file = options.captions_file;
+    throw std::runtime_error(source.string() + ": not a folder; give a folder of .bvh files");
+  fs::path captions_file = captions_option;
   if (captions_file.empty()) {
     for (const char* name : {"captions.csv", "captions.tsv"})
       if (fs::exists(source / name)) captions_file = source / name;
@@ -388,6 +392,25 @@ std::string split_for_recording(const std::string& recording, uint64_t seed, dou
   return "train";
 }
 
+PrepareSource parse_prepare_source(const std::string& text) {
+  const auto valid = [](const std::string& name) {
+    return !name.empty() && std::all_of(name.begin(), name.end(), [](unsigned char c) {
+      return std::isalnum(c) || c == '-' || c == '_' || c == '.';
+    });
+  };
+  const size_t eq = text.find('=');
+  if (eq != std::string::npos && valid(text.substr(0, eq)) && !fs::exists(text)) {
+    if (eq + 1 == text.size()) throw std::invalid_argument("source '" + text + "' names no folder after '='");
+    return {text.substr(0, eq), text.substr(eq + 1)};
+  }
+  std::string name = fs::path(text).lexically_normal().filename().string();
+  if (name.empty() || name == "." || name == "..") name = fs::absolute(text).lexically_normal().filename().string();
+  if (name.empty()) name = fs::absolute(text).lexically_normal().parent_path().filename().string();
+  for (auto& c : name)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.')) c = '_';
+  return {name.empty() ? "source" : name, text};
+}
+
 std::string PrepareSummary::to_text() const {
   std::ostringstream s;
   s.setf(std::ios::fixed);
@@ -395,6 +418,11 @@ std::string PrepareSummary::to_text() const {
   s << "prepared " << clips << " clips (" << train_clips << " train, " << val_clips << " val, " << test_clips
     << " test) from " << source_files << " source files: " << frames << " frames at 20 fps, " << hours
     << " hours, in " << seconds << " s\n";
+  if (sources.size() > 1)
+    for (const auto& per : sources)
+      s << "  " << per.name << ": " << per.clips << " clips (" << per.train_clips << " train, " << per.val_clips
+        << " val, " << per.test_clips << " test; split by " << per.split_rule << "), " << per.hours << " hours, from "
+        << per.source_files << " files (" << per.skipped_files << " skipped or cut short)\n";
   if (!skipped.empty()) {
     // Reasons are grouped by their text before the first ':' so that "too short: 28 frames" and
     // "too short: 31 frames" count together.
@@ -414,11 +442,38 @@ PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& 
   if (options.captions_per_clip < 1) throw std::invalid_argument("captions per clip must be at least 1");
   if (options.val_fraction < 0 || options.test_fraction < 0 || options.val_fraction + options.test_fraction >= 1)
     throw std::invalid_argument("val and test fractions must be non-negative and leave room for training data");
+  std::vector<PrepareSource> folders = options.sources;
+  if (folders.empty()) folders.push_back({"", options.source_dir});
+  if (folders.size() > 1 && !options.captions_file.empty())
+    throw std::invalid_argument("a captions file option applies to one source only; with several sources put each "
+                                "source's captions.tsv in its folder");
   PrepareSummary summary;
-  const std::vector<SourceClip> sources = discover_sources(options, summary.skipped);
+  std::vector<SourceClip> sources;
+  std::set<std::string> names;
+  for (size_t f = 0; f < folders.size(); ++f) {
+    PrepareSource& folder = folders[f];
+    if (folder.name.empty()) folder.name = parse_prepare_source(folder.dir).name;
+    if (!names.insert(folder.name).second)
+      throw std::invalid_argument("two sources are named '" + folder.name + "'; name them apart as NAME=DIR");
+    const size_t skipped_before = summary.skipped.size();
+    std::vector<SourceClip> found = discover_sources(folder.dir, options.captions_file, summary.skipped);
+    SourceSummary source_summary;
+    source_summary.name = folder.name;
+    source_summary.dir = fs::absolute(folder.dir).string();
+    source_summary.skipped_files = static_cast<int64_t>(summary.skipped.size() - skipped_before);
+    source_summary.source_files = static_cast<int64_t>(found.size()) + source_summary.skipped_files;
+    if (found.empty())
+      throw std::runtime_error(folder.dir + ": no usable .bvh files with captions or labels found");
+    source_summary.split_rule = std::any_of(found.begin(), found.end(), [](const SourceClip& c) { return !c.split.empty(); })
+                                    ? "captions file"
+                                    : "hashed recording name";
+    for (auto& clip : found) {
+      clip.source = f;
+      sources.push_back(std::move(clip));
+    }
+    summary.sources.push_back(source_summary);
+  }
   summary.source_files = static_cast<int64_t>(sources.size() + summary.skipped.size());
-  if (sources.empty())
-    throw std::runtime_error(options.source_dir + ": no usable .bvh files with captions or labels found");
   const fs::path out(options.output_dir);
   prepare_output(out);
 
@@ -486,7 +541,8 @@ PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& 
               // The mirrored copy of a right-hand wave is a left-hand wave: its label swaps sides as its captions do.
               const std::string content = v == 1 ? mirror_caption(source.content) : source.content;
               produced.push_back({variants[v].first, split, source.recording, content, source.style,
-                                  begin + wb, begin + we - 1, motion.features.rows()});
+                                  begin + wb, begin + we - 1, motion.features.rows(), source.source,
+                                  source.path.string()});
             }
           }
         }
@@ -496,6 +552,7 @@ PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& 
       std::lock_guard<std::mutex> lock(mutex);
       records.insert(records.end(), produced.begin(), produced.end());
       summary.skipped.insert(summary.skipped.end(), problems.begin(), problems.end());
+      summary.sources[source.source].skipped_files += static_cast<int64_t>(problems.size());
     }
     std::lock_guard<std::mutex> lock(mutex);
     moments.merge(local);
@@ -532,14 +589,30 @@ PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& 
   write_npy((out / "Std.npy").string(), NpyArray{{kFeatureDim}, std::vector<double>(stdev.data(), stdev.data() + kFeatureDim)});
 
   std::sort(records.begin(), records.end(), [](const ClipRecord& a, const ClipRecord& b) { return a.id < b.id; });
+  // Ids are kept as each source names its clips; two clips of one id would overwrite each other's files.
+  for (size_t i = 1; i < records.size(); ++i)
+    if (records[i].id == records[i - 1].id) {
+      const ClipRecord &a = records[i - 1], &b = records[i];
+      throw std::runtime_error("clip id '" + a.id + "' comes from both " + a.file + " (" + folders[a.source].name +
+                               ") and " + b.file + " (" + folders[b.source].name +
+                               "); rename one of the files, or prepare the sources apart");
+    }
   std::map<std::string, std::vector<std::string>> splits{{"train", {}}, {"val", {}}, {"test", {}}};
-  std::vector<std::string> label_lines{"id\tsource\tcontent\tstyle\tfirst_frame\tlast_frame"};
+  // `source` is the recording (the motion file without extension, relative to its source folder); `dataset` is
+  // the name of that folder's source.
+  std::vector<std::string> label_lines{"id\tsource\tcontent\tstyle\tfirst_frame\tlast_frame\tdataset"};
   for (const auto& r : records) {
     splits[r.split].push_back(r.id);
     label_lines.push_back(r.id + "\t" + r.recording + "\t" + r.content + "\t" + r.style + "\t" +
-                          std::to_string(r.first_frame) + "\t" + std::to_string(r.last_frame));
+                          std::to_string(r.first_frame) + "\t" + std::to_string(r.last_frame) + "\t" +
+                          folders[r.source].name);
     summary.frames += r.rows;
+    SourceSummary& per = summary.sources[r.source];
+    ++per.clips;
+    per.frames += r.rows;
+    ++(r.split == "train" ? per.train_clips : r.split == "val" ? per.val_clips : per.test_clips);
   }
+  for (auto& per : summary.sources) per.hours = static_cast<double>(per.frames) / kFps / 3600.0;
   for (const auto& [name, ids] : splits) write_lines(out / (name + ".txt"), ids);
   write_lines(out / "labels.tsv", label_lines);
 
@@ -554,7 +627,8 @@ PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& 
 
   nlohmann::json info{{"format", "moddm-dataset"},
                       {"format_version", 1},
-                      {"source", fs::absolute(options.source_dir).string()},
+                      {"source", folders.size() == 1 ? nlohmann::json(fs::absolute(folders[0].dir).string())
+                                                     : nlohmann::json(nullptr)},
                       {"fps", kFps},
                       {"mirrored", options.mirror},
                       {"captions_per_clip", options.captions_per_clip},
@@ -569,6 +643,19 @@ PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& 
                       {"hours", summary.hours},
                       {"skipped", nlohmann::json::array()}};
   for (const auto& skip : summary.skipped) info["skipped"].push_back({{"file", skip.file}, {"reason", skip.reason}});
+  info["sources"] = nlohmann::json::array();
+  for (const auto& per : summary.sources)
+    info["sources"].push_back({{"name", per.name},
+                               {"dir", per.dir},
+                               {"split_rule", per.split_rule},
+                               {"source_files", per.source_files},
+                               {"skipped_files", per.skipped_files},
+                               {"clips", per.clips},
+                               {"train_clips", per.train_clips},
+                               {"val_clips", per.val_clips},
+                               {"test_clips", per.test_clips},
+                               {"frames", per.frames},
+                               {"hours", per.hours}});
   std::ofstream(out / "dataset.json") << info.dump(2) << '\n';
   return summary;
 }
