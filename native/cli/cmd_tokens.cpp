@@ -123,6 +123,7 @@ int export_model(const std::vector<std::string>& argv) {
     moddm::MotionDatasetOptions options;
     options.captions = false;
     auto val = moddm::MotionDataset::load(args.get("data", ""), "val", options);
+    val.set_normalisation(tokenizer.mean(), tokenizer.std());
     auto exported = moddm::MotionTokenizer::load(dst);
     auto a = moddm::validate_vq(tokenizer.model(), val), b = moddm::validate_vq(exported.model(), val);
     std::fprintf(stderr, "validation MPJPE: original %.3f mm, exported %.3f mm (change %+.3f mm)\n", a.mpjpe_mm,
@@ -141,6 +142,9 @@ int evaluate(const std::vector<std::string>& argv) {
   options.captions = false;
   const std::string split = args.get("split", "test");
   auto data = moddm::MotionDataset::load(args.require("data"), split, options);
+  // The tokenizer's own normalisation, whatever data it is measured on (another set's Mean/Std would feed it
+  // inputs it was never trained on).
+  data.set_normalisation(tokenizer.mean(), tokenizer.std());
   const moddm::TokenSearch search = moddm::cli::token_search_flags(args);
   const auto v = moddm::validate_vq(tokenizer.model(), data, args.get_int("max-clips", 0), search);
   std::printf("encoding: %s\n",

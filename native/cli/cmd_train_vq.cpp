@@ -13,7 +13,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width", "code-dim", "codes",
        "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed",
-       "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips"}));
+       "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips", "source-weights"}));
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -29,6 +29,7 @@ int run(const std::vector<std::string>& argv) {
   o.config.root_path_loss_weight = args.get_double("root-path-loss", o.config.root_path_loss_weight);
   o.config.global_joint_loss_weight = args.get_double("global-joint-loss", o.config.global_joint_loss_weight);
   o.init_from = args.get("init-from", "");
+  o.source_weights = moddm::parse_source_weights(args.get("source-weights", ""));
   o.freeze_encoder = args.has("freeze-encoder");
   o.lr = args.get_double("lr", o.lr);
   o.warmup = args.get_int("warmup", static_cast<int>(o.warmup));

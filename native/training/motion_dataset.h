@@ -5,6 +5,7 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <map>
 #include <random>
 #include <string>
 #include <vector>
@@ -27,6 +28,9 @@ struct MotionClip {
   int64_t offset = 0;  // first row in MotionDataset::frames()
   int64_t length = 0;  // feature rows
   std::vector<Caption> captions;
+  // The source it was prepared from: labels.tsv's `dataset` column (empty when the set has no labels.tsv or
+  // predates that column).
+  std::string source;
 };
 
 struct MotionDatasetOptions {
@@ -48,6 +52,8 @@ class MotionDataset {
   const std::vector<MotionClip>& clips() const { return clips_; }
   int64_t total_frames() const { return frames_.size(0); }
   size_t skipped() const { return skipped_; }
+  // The distinct clip sources of this split, sorted (an empty name for clips without one).
+  std::vector<std::string> sources() const;
 
   // All clips' raw features, concatenated: (total_frames, 263) float32.
   const torch::Tensor& frames() const { return frames_; }
@@ -58,6 +64,8 @@ class MotionDataset {
   const torch::Tensor& mean() const { return mean_; }
   const torch::Tensor& std() const { return std_; }
   torch::Tensor normalise(const torch::Tensor& raw) const { return (raw - mean_) / std_; }
+  // Replaces Mean/Std (e.g. by a fine-tuned model's own), for normalise() and its users.
+  void set_normalisation(const torch::Tensor& mean, const torch::Tensor& std);
 
  private:
   std::string dir_, split_;
@@ -72,6 +80,22 @@ torch::Tensor read_feature_stats(const std::string& path, bool positive);
 std::vector<std::string> read_split_ids(const std::string& dir, const std::string& split);
 // Parses a texts/<id>.txt file; throws naming the file and line on malformed input.
 std::vector<Caption> read_captions(const std::string& path);
+// DIR/labels.tsv's `dataset` column: clip id -> source name; empty when there is no such file or column.
+std::map<std::string, std::string> read_clip_sources(const std::string& dir);
+
+// How often training draws from each source, as `--source-weights bandai=0.6,cmu=0.4` gives it: names of the
+// prepared set's sources (labels.tsv's dataset column) with non-negative weights, normalised to sum to 1 when
+// applied. Empty: each source in proportion to its frames (or segments), as without the option.
+using SourceWeights = std::map<std::string, double>;
+// Throws std::invalid_argument for malformed text, a repeated name, a negative or non-finite weight, or all zero.
+SourceWeights parse_source_weights(const std::string& text);
+// The normalised weight of each source the dataset has; throws naming the known sources when `weights` names
+// one the dataset lacks or leaves one out, or when the dataset records no sources.
+std::map<std::string, double> resolve_source_weights(const MotionDataset& dataset, const SourceWeights& weights);
+// Sampling weights of items (e.g. caption segments) from their sources' names, so that each source gets its
+// resolved weight and its items equal shares of it. Throws when a source with a positive weight has no item.
+std::vector<double> source_item_weights(const std::vector<std::string>& item_sources,
+                                        const std::map<std::string, double>& resolved);
 
 // Random fixed-length windows over a dataset: a window start is drawn uniformly over every valid start of
 // every clip at least `window` rows long, so long clips are sampled in proportion to their length.
@@ -82,11 +106,13 @@ std::vector<Caption> read_captions(const std::string& path);
 // A share `clip_start_fraction` of the windows starts at its clip's first row instead: HumanML3D's frame 0
 // carries the heading offset between its unsmoothed facing and the smoothed root rotation as a one-row yaw-rate
 // spike, which sets the heading of the whole clip, yet uniform starts almost never show it.
+// With source weights, a share of the windows equal to each source's weight comes from that source (uniform
+// over its starts), and the short batches take the weighted share of the short clips' frames.
 class WindowSampler {
  public:
   // short_window 0: clips shorter than the window are skipped.
   WindowSampler(const MotionDataset& dataset, int64_t window, uint64_t seed, int64_t short_window = 0,
-                double clip_start_fraction = 0);
+                double clip_start_fraction = 0, const SourceWeights& source_weights = {});
   // (batch, window or short_window, 263) normalised float32.
   torch::Tensor sample(int64_t batch);
   int64_t eligible_clips() const { return static_cast<int64_t>(long_.clips.size()); }
@@ -96,6 +122,8 @@ class WindowSampler {
   double skipped_frame_fraction() const { return skipped_frame_fraction_; }
   // The share of batches drawn from the short clips.
   double short_batch_fraction() const { return short_batch_fraction_; }
+  // Dataset clip index of each window of the last sample().
+  const std::vector<size_t>& last_clips() const { return last_clips_; }
   // The generator state, for checkpoints that resume exactly.
   std::string state() const;
   void set_state(const std::string& state);
@@ -106,11 +134,16 @@ class WindowSampler {
     int64_t frames = 0;  // of its clips, whole
     std::vector<size_t> clips;
     std::vector<int64_t> cumulative;  // cumulative count of valid starts
+    // With source weights: one pool per source, drawn with these probabilities (cumulative).
+    std::vector<Pool> by_source;
+    std::vector<double> source_cumulative;
   };
+  static void add_clip(Pool& pool, size_t clip, int64_t length);
   torch::Tensor draw(const Pool& pool, int64_t batch);
 
   const MotionDataset& dataset_;
   Pool long_, short_;
+  std::vector<size_t> last_clips_;
   double skipped_frame_fraction_ = 0, short_batch_fraction_ = 0, clip_start_fraction_ = 0;
   std::mt19937_64 rng_;
 };

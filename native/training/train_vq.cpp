@@ -47,7 +47,7 @@ struct Checkpoint {
 };
 
 void save_checkpoint(const std::string& path, VqVae& model, const torch::optim::Optimizer& optimizer,
-                     const WindowSampler& sampler, const Checkpoint& c) {
+                     const WindowSampler& sampler, const Checkpoint& c, const MotionDataset& train) {
   torch::serialize::OutputArchive archive, weights, optim;
   for (const auto& [name, t] : model_file::module_tensors(*model)) weights.write(name, t.detach());
   optimizer.save(optim);
@@ -61,6 +61,9 @@ void save_checkpoint(const std::string& path, VqVae& model, const torch::optim::
   archive.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
   archive.write("sampler_rng", string_tensor(sampler.state()));
   archive.write("freeze_encoder", torch::tensor(model->encoder_frozen()));
+  // The normalisation the run trains with (an --init-from model's own may differ from the dataset's).
+  archive.write("mean", train.mean());
+  archive.write("std", train.std());
   std::string tmp = path + ".tmp";
   archive.save_to(tmp);
   fs::rename(tmp, path);
@@ -70,6 +73,7 @@ void save_checkpoint(const std::string& path, VqVae& model, const torch::optim::
 struct CheckpointSetup {
   VqConfig config;
   bool freeze_encoder = false;
+  torch::Tensor mean, std;  // undefined in checkpoints written before they were stored: the dataset's
 };
 
 CheckpointSetup checkpoint_setup(const std::string& path) {
@@ -80,6 +84,8 @@ CheckpointSetup checkpoint_setup(const std::string& path) {
     archive.read("config", config);
     CheckpointSetup setup{VqConfig::from_json(nlohmann::json::parse(tensor_string(config)))};
     if (archive.try_read("freeze_encoder", frozen)) setup.freeze_encoder = frozen.item<bool>();
+    torch::Tensor mean, std;
+    if (archive.try_read("mean", mean) && archive.try_read("std", std)) setup.mean = mean, setup.std = std;
     return setup;
   } catch (const c10::Error& e) {
     throw std::runtime_error("checkpoint " + path + " is truncated or corrupt; delete it to start afresh");
@@ -208,10 +214,13 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   const bool resuming = o.resume && fs::exists(checkpoint_path);
   if (o.resume && !resuming) log("no checkpoint at " + checkpoint_path + "; starting afresh");
   std::optional<MotionTokenizer> initial;
+  torch::Tensor keep_mean, keep_std;  // the normalisation to train with, when not the dataset's
   if (resuming) {
     CheckpointSetup setup = checkpoint_setup(checkpoint_path);
     config = setup.config;
     freeze = setup.freeze_encoder;
+    keep_mean = setup.mean;
+    keep_std = setup.std;
   } else if (!o.init_from.empty()) {
     initial = MotionTokenizer::load(o.init_from);
     config = with_architecture_of(initial->config(), o.config);
@@ -227,14 +236,25 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   train_options.min_frames = config.frames_per_token();
   MotionDataset train = MotionDataset::load(o.data_dir, "train", train_options);
   MotionDataset val = MotionDataset::load(o.data_dir, "val", train_options);
+  if (initial) {
+    keep_mean = initial->mean();
+    keep_std = initial->std();
+    const auto same = [](const torch::Tensor& a, const torch::Tensor& b) { return torch::allclose(a, b, 1e-5, 1e-7); };
+    if (!same(keep_mean, train.mean()) || !same(keep_std, train.std()))
+      log("note: " + o.data_dir + "/Mean.npy and Std.npy differ from " + o.init_from +
+          "'s normalisation; training keeps the model's (largest difference: mean " +
+          format_double((keep_mean - train.mean()).abs().max().item<double>(), 3) + ", std ratio " +
+          format_double(torch::maximum(keep_std / train.std(), train.std() / keep_std).max().item<double>(), 3) +
+          "), so its codes keep their meaning");
+  }
+  if (keep_mean.defined()) {
+    train.set_normalisation(keep_mean, keep_std);
+    val.set_normalisation(keep_mean, keep_std);
+  }
 
   torch::manual_seed(o.seed);
   VqVae model(config);
   if (initial) {
-    const auto same = [](const torch::Tensor& a, const torch::Tensor& b) { return torch::allclose(a, b, 1e-5, 1e-7); };
-    if (!same(initial->mean(), train.mean()) || !same(initial->std(), train.std()))
-      throw std::invalid_argument("--init-from " + o.init_from + " was trained with another normalisation than " +
-                                  o.data_dir + "/Mean.npy and Std.npy; start from a model trained on this data");
     model_file::assign_module_tensors(*model, model_file::module_tensors(*initial->model()), o.init_from);
     log("initialised from " + o.init_from);
   }
@@ -246,9 +266,15 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   torch::optim::AdamW optimizer(trained, torch::optim::AdamWOptions(o.lr).weight_decay(o.weight_decay));
   // A short window as long as the window leaves no clip for short batches.
   const int64_t short_window = std::min(o.short_window, o.window);
-  WindowSampler sampler(train, o.window, o.seed, short_window, o.clip_start_fraction);
+  WindowSampler sampler(train, o.window, o.seed, short_window, o.clip_start_fraction, o.source_weights);
   {
     std::ostringstream line;
+    if (!o.source_weights.empty()) {
+      line << "  source weights:";
+      for (const auto& [name, w] : resolve_source_weights(train, o.source_weights)) line << " " << name << " " << format_double(w, 3);
+      log(line.str());
+      line.str("");
+    }
     line << std::fixed << std::setprecision(1) << "  windows: " << sampler.eligible_clips() << " clips of >= "
          << o.window << " rows; " << sampler.short_clips() << " shorter clips in "
          << 100.0 * sampler.short_batch_fraction() << "% of the batches (" << short_window << " rows)";
@@ -282,6 +308,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
                             {"seed", o.seed},
                             {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},
                             {"freeze_encoder", freeze}};
+  if (!o.source_weights.empty()) summary["source_weights"] = resolve_source_weights(train, o.source_weights);
   TrainVqResult result;
   result.best_step = state.best_step;
   std::ofstream csv(log_path, std::ios::app);
@@ -375,7 +402,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     if ((o.checkpoint_every > 0 && step % o.checkpoint_every == 0) || last) {
       state.step = step;
       state.seconds = elapsed();
-      save_checkpoint(checkpoint_path, model, optimizer, sampler, state);
+      save_checkpoint(checkpoint_path, model, optimizer, sampler, state, train);
     }
     if (o.progress) {
       char status[96];
@@ -392,7 +419,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   state.step = step;
   state.seconds = elapsed();
   if (result.interrupted) {
-    save_checkpoint(checkpoint_path, model, optimizer, sampler, state);
+    save_checkpoint(checkpoint_path, model, optimizer, sampler, state, train);
     log("interrupted at step " + std::to_string(step) + "; checkpoint saved to " + checkpoint_path +
         " (continue with --resume)");
   }

@@ -34,9 +34,13 @@ struct TrainVqOptions {
   uint64_t seed = 1234;
   int threads = 2;
   bool resume = false;          // continue from MODEL_DIR/checkpoint.pt
-  // Start from a trained tokenizer's weights and architecture (config's loss weights still apply); it must
-  // have been trained with this dataset's normalisation.
+  // Start from a trained tokenizer's weights and architecture (config's loss weights still apply). The run
+  // keeps that model's normalisation (its Mean/Std, not the dataset's: a note is logged when they differ), so
+  // its codes keep their meaning and a fine-tune on a merged set stays usable with the same normalisation.
   std::string init_from;
+  // Share of the training windows from each source of the prepared set (labels.tsv's dataset column); empty:
+  // in proportion to the frames.
+  SourceWeights source_weights;
   bool freeze_encoder = false;  // train the decoder only (VqVaeImpl::freeze_encoder); kept across --resume
   int64_t val_every = 500;
   int64_t checkpoint_every = 500;
