@@ -29,7 +29,10 @@ def model_dir(tmp_path_factory):
         frames = 48 + 4 * (i % 4)
         f = (np.sin(np.arange(frames)[:, None] * 0.2 * (1 + i % 2)) + 0.05 * rng.standard_normal((frames, 263)))
         np.save(data / "new_joint_vecs" / f"c{i}.npy", f.astype(np.float32))
-        (data / "texts" / f"c{i}.txt").write_text(f"a person {WORDS[i % 2]} forward#a/DET#0.0#0.0\n")
+        # Two captions per clip, and one clip also "sits": in the 12 training clips "walks" is in 12 captions
+        # (common), "sits" in one (rare), "cartwheel" in none (see test_coverage_report).
+        lines = [f"a person {WORDS[i % 2]} forward", f"the person {WORDS[i % 2]}"] + (["a man sits"] if i == 0 else [])
+        (data / "texts" / f"c{i}.txt").write_text("".join(f"{line}#a/DET#0.0#0.0\n" for line in lines))
         ids.append(f"c{i}")
     (data / "train.txt").write_text("\n".join(ids[:12]) + "\n")
     (data / "val.txt").write_text("\n".join(ids[12:]) + "\n")
@@ -92,6 +95,49 @@ def test_progress_cancel_and_word_mappings(moddm_native, model_dir):
     assert [m["word"] for m in g.last_word_mappings] == ["hops"]
     with pytest.raises(moddm_native.Cancelled):
         g.generate("a person walks", seconds=2.0, steps=4, progress=lambda done, total: done < 2)
+
+
+def test_coverage_report(moddm_native, model_dir, tmp_path):
+    g = moddm_native.Generator(model_dir)
+    counts = g.word_counts
+    assert counts["captions"] == 25 and counts["source"] == "moddm train diffusion"
+    assert counts["words"]["walks"] == 12 and counts["words"]["sits"] == 1 and "cartwheel" not in counts["words"]
+
+    def action(prompt):
+        [clause] = g.coverage(prompt)
+        [word] = [w for w in clause["words"] if w["action"]]
+        return word
+
+    cartwheel = action("someone does a cartwheel")
+    assert cartwheel["word"] == "cartwheel" and cartwheel["level"] == "unseen" and cartwheel["severity"] == "warning"
+    assert cartwheel["message"] == ("'cartwheel' never appears in this model's training captions; "
+                                    "the result will not be a cartwheel")
+    sits = action("a person sits")
+    assert sits["level"] == "rare" and sits["severity"] == "note" and sits["captions"] == 1
+    walks = action("a person walks forward")
+    assert walks["level"] == "common" and walks["severity"] == "" and walks["message"] == ""
+    # A generation reports per clause.
+    g.generate("a person walks forward, then does a cartwheel", seconds=4.0, steps=2)
+    first, second = g.last_coverage
+    assert not [w for w in first["words"] if w["message"]]
+    assert [w["word"] for w in second["words"] if w["severity"] == "warning"] == ["cartwheel"]
+    # `model export --word-counts-from` stores the same counts from the data's train split.
+    moddm = _moddm_binary()
+    data = os.path.join(os.path.dirname(model_dir), "data")
+    out = tmp_path / "exported"
+    subprocess.run([moddm, "model", "export", "--model", model_dir, "--out", str(out), "--word-counts-from", data],
+                   check=True, capture_output=True)
+    exported = moddm_native.Generator(str(out)).word_counts
+    assert exported["captions"] == 25 and exported["words"] == counts["words"]
+    assert "--word-counts-from" in exported["source"]
+
+
+def test_punctuation_reads_like_no_punctuation(moddm_native, model_dir):
+    g = moddm_native.Generator(model_dir)
+    plain = g.generate("a person walks forward", seconds=2.0, steps=3, seed=5)
+    dotted = g.generate("A person walks forward.", seconds=2.0, steps=3, seed=5)
+    assert g.last_word_mappings == []
+    np.testing.assert_array_equal(plain, dotted)
 
 
 def test_bad_input(moddm_native, model_dir, tmp_path):

@@ -13,7 +13,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from"}));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout"}));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -31,6 +31,9 @@ int run(const std::vector<std::string>& argv) {
   o.log_every = args.get_int("log-every", int(o.log_every));
   o.val_samples = args.get_int("val-samples", int(o.val_samples));
   o.min_word_count = args.get_int("min-word-count", o.min_word_count);
+  o.word_dropout = args.get_double("word-dropout", o.word_dropout);
+  if (!(o.word_dropout >= 0.0 && o.word_dropout < 1.0))
+    throw std::invalid_argument("--word-dropout must be in [0, 1), got " + std::to_string(o.word_dropout));
   auto& c = o.config;
   c.denoiser.width = args.get_int("width", int(c.denoiser.width));
   c.denoiser.layers = args.get_int("layers", int(c.denoiser.layers));
@@ -75,7 +78,8 @@ int run(const std::vector<std::string>& argv) {
 
 moddm::cli::RegisterCommand reg("train diffusion",
                                 "train the text-to-token diffusion: --data DIR --model DIR (holding a trained vqvae) "
-                                "[--iterations N] [--resume] ...",
+                                "[--iterations N] [--resume] [--word-dropout P (share of caption words read as <unk>; "
+                                "0 by default, 0.05-0.1 for a new model)] ...",
                                 run);
 
 }  // namespace

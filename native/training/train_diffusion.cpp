@@ -1,5 +1,7 @@
 #include "training/train_diffusion.h"
 
+#include "text/coverage.h"
+
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <chrono>
@@ -196,6 +198,14 @@ std::vector<TokenSegment> make_segments(const std::vector<TokenClip>& clips, con
   return out;
 }
 
+void drop_words(std::vector<std::vector<int64_t>>& word_ids, double share, std::mt19937_64& rng) {
+  if (!(share > 0)) return;  // no draw: runs without dropout keep their random stream
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (auto& ids : word_ids)
+    for (int64_t& id : ids)
+      if (unit(rng) < share) id = Vocabulary::kUnknownId;
+}
+
 TokenBatch make_batch(const std::vector<TokenClip>& clips, const std::vector<const TokenSegment*>& segments,
                       int64_t max_tokens, int64_t mask_index, std::mt19937_64& rng) {
   const int64_t B = int64_t(segments.size());
@@ -342,6 +352,15 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
       " training captions over " + std::to_string(train_clips.size()) + " clips, " +
       std::to_string(val_segments.size()) + " validation captions");
 
+  // Training captions holding each vocabulary word, for the coverage report of generation.
+  nlohmann::json word_counts = [&] {
+    std::vector<std::vector<int64_t>> ids;
+    for (const TokenSegment& s : train_segments) ids.push_back(s.word_ids);
+    CaptionWordCounts counts = count_caption_words(ids, vocabulary);
+    counts.source = "moddm train diffusion";
+    return counts.to_json();
+  }();
+
   torch::manual_seed(o.seed);
   MotionDiffusion model(config);
   if (initial) {
@@ -392,6 +411,8 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"train_clips", train_clips.size()},
                         {"train_captions", train_segments.size()},
                         {"val_captions", val_segments.size()},
+                        {"word_dropout", o.word_dropout},
+                        {"word_counts", word_counts},
                         {"best_step", state.best_step},
                         {"best_validation", result.best.to_json()},
                         {"last_train_loss", result.last_train_loss},
@@ -438,6 +459,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
       drop.push_back(unit(rng) < config.caption_drop);
     }
     TokenBatch batch = make_batch(train_clips, rows, config.denoiser.max_tokens, schedule.mask_index(), rng);
+    drop_words(batch.word_ids, o.word_dropout, rng);  // no draw at 0: earlier runs reproduce
     auto [t, p_t] = step_sampler.sample(o.batch, gen);
     auto x0 = batch.tokens.clamp_max(schedule.num_codes() - 1);
     auto x_t = schedule.q_sample(x0, t, gen);

@@ -52,10 +52,17 @@ struct TokenBatch {
 TokenBatch make_batch(const std::vector<TokenClip>& clips, const std::vector<const TokenSegment*>& segments,
                       int64_t max_tokens, int64_t mask_index, std::mt19937_64& rng);
 
+// Replaces each word id by <unk> with probability `share` (word dropout).
+void drop_words(std::vector<std::vector<int64_t>>& word_ids, double share, std::mt19937_64& rng);
+
 struct TrainDiffusionOptions {
   std::string data_dir, model_dir;  // model_dir must hold a trained vqvae
   DiffusionConfig config;           // text.vocab_size is set from the built vocabulary
   int min_word_count = 1;
+  // Share of caption words replaced by <unk> in each training batch, so that a word the vocabulary lacks reads as
+  // "something" instead of an untrained embedding. 0 (the default) reproduces runs made before it existed; a new
+  // model should use about 0.05 to 0.1.
+  double word_dropout = 0.0;
   int64_t iterations = 6000;
   int64_t batch = 64;
   double lr = 4e-4;

@@ -108,6 +108,11 @@ TEST(TrainDiffusion, ShortRunLowersTheLossAndWritesAModel) {
 
   auto generator = MotionGenerator::load(s.model.string());
   EXPECT_TRUE(generator->vocabulary().contains("jumps"));
+  // The training captions' word counts travel with the model, for the coverage report.
+  EXPECT_GT(generator->word_counts().captions, 0);
+  EXPECT_GT(generator->word_counts().count("jumps"), 0);
+  EXPECT_LE(generator->word_counts().count("jumps"), generator->word_counts().captions);
+  EXPECT_EQ(generator->word_counts().source, "moddm train diffusion");
   GenerationRequest req;
   req.prompt = "a person jumps up";
   req.seconds = 2.4;
@@ -136,6 +141,24 @@ TEST(TrainDiffusion, ShortRunLowersTheLossAndWritesAModel) {
   req.before = {generator->tokenizer().codebook_size()};
   req.seconds = 2.4;
   EXPECT_THROW(generator->generate(req), std::invalid_argument);
+}
+
+TEST(TrainDiffusion, WordDropoutReplacesAShareOfWordsByUnknown) {
+  std::vector<std::vector<int64_t>> ids(100, std::vector<int64_t>(100, 7));
+  std::mt19937_64 rng(3), untouched(3);
+  auto copy = ids;
+  drop_words(copy, 0.0, rng);
+  EXPECT_EQ(copy, ids);
+  EXPECT_EQ(rng, untouched);  // no draw at 0, so runs without dropout sample as before
+  drop_words(copy, 0.1, rng);
+  int64_t dropped = 0;
+  for (const auto& row : copy)
+    for (int64_t id : row) {
+      EXPECT_TRUE(id == 7 || id == Vocabulary::kUnknownId);
+      dropped += id == Vocabulary::kUnknownId;
+    }
+  EXPECT_GT(dropped, 850);  // 10 % of 10,000, with a wide margin
+  EXPECT_LT(dropped, 1150);
 }
 
 TEST(TrainDiffusion, ResumeContinuesFromTheCheckpoint) {
