@@ -227,6 +227,17 @@ def test_unknown_words_reported():
     print(f"  {report}")
 
 
+def test_coverage_warning_reaches_the_report():
+    generation.generate(generation.Request("someone does a cartwheel", seconds=2.4, steps=5), MODEL_DIR)
+    report = generation.word_report(MODEL_DIR)
+    assert "warning: 'cartwheel' never appears in this model's training captions" in report, report
+    assert generation.report_level(report) == 'WARNING'
+    generation.generate(generation.Request("a person walks forward", seconds=2.4, steps=5), MODEL_DIR)
+    assert generation.word_report(MODEL_DIR) == "", generation.word_report(MODEL_DIR)
+    assert generation.report_level("") == 'INFO'
+    print(f"  {report}")
+
+
 def test_cancel_through_progress():
     calls = []
 
@@ -249,7 +260,7 @@ for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_e
              test_preset_mappings):
     suite.run(test)
 for test in (test_generated_motion_keys_reproduce_joints, test_generate_operator_variations,
-             test_unknown_words_reported, test_cancel_through_progress):
+             test_unknown_words_reported, test_coverage_warning_reaches_the_report, test_cancel_through_progress):
     if have_generator():
         suite.run(test)
     else:

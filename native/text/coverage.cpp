@@ -134,7 +134,8 @@ ClauseCoverage clause_coverage(const std::string& clause, const Vocabulary& voca
   for (size_t i = 0; i < tagged.size(); ++i) {
     const TaggedWord& t = tagged[i];
     const bool content = t.tag.empty() || content_tag(t.tag);
-    if (!content && vocabulary.contains(t.word)) continue;  // known closed-class words say nothing
+    // Closed-class words say nothing, except an unseen preposition or particle: a direction ("down", "into").
+    if (!content && (vocabulary.contains(t.word) || t.tag != "ADP")) continue;
     WordCoverage w;
     w.word = t.word;
     w.tag = t.tag;

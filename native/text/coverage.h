@@ -52,7 +52,7 @@ struct WordCoverage {
 
 struct ClauseCoverage {
   std::string prompt;               // the clause as the model reads it
-  std::vector<WordCoverage> words;  // its content words in order
+  std::vector<WordCoverage> words;  // its content words in order, and unseen prepositions ("down", "into")
   int64_t captions = 0;             // training captions the counts cover (0: the model has none, see below)
 };
 

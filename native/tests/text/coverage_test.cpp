@@ -74,6 +74,7 @@ TEST(Coverage, WarnsForAnUnseenActionNotesARareOneAndSaysNothingForACommonOne) {
   EXPECT_EQ(w->severity, "warning");
   EXPECT_EQ(w->read_as, "<unk>");
   EXPECT_EQ(w->message, "'cartwheel' never appears in this model's training captions; the result will not be a cartwheel");
+  EXPECT_EQ(find(cartwheel, "does"), nullptr);  // an auxiliary carries no motion, even unseen
 
   const ClauseCoverage sits = clause_coverage("a person sits", v, counts, wn);
   w = find(sits, "sits");
