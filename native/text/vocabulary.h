@@ -20,7 +20,7 @@ struct WordMapping {
 };
 
 struct Encoded {
-  std::vector<int64_t> ids;           // one per token of tokenize_caption(), no <sos>/<eos>
+  std::vector<int64_t> ids;           // one per token of tokenize_caption() (less dropped punctuation), no <sos>/<eos>
   std::vector<WordMapping> mappings;  // every token not in the vocabulary as written, in caption order
 };
 
