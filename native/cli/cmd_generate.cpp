@@ -193,7 +193,7 @@ moddm::cli::RegisterCommand reg("generate",
                                 "[--model DIR]; a prompt chaining clauses (then, and then, after that, afterwards, "
                                 "before, ;) is generated clause by clause, or give [--segments \"caption: s; caption: "
                                 "s\"]; [--continue clip.npy|.bvh] continues a motion, [--between a b] fills the "
-                                "--seconds between two; [--context s] given motion each window sees (default 1.6)",
+                                "--seconds between two; [--context s] given motion each window sees (default 0.4)",
                                 run);
 
 }  // namespace

@@ -80,6 +80,8 @@ torch::Tensor sample_tokens(const MaskAndReplaceSchedule& schedule, const X0Pred
   }
   for (size_t i = 0; i < ts.size(); ++i) {
     const int64_t t = ts[i], s = i + 1 < ts.size() ? ts[i + 1] : 0;
+    if (keep.defined() && known.noised)
+      x = torch::where(keep, schedule.q_sample(given, torch::full({count}, t, torch::kLong), gen), x);
     torch::Tensor log_x0;
     if (guided) {
       auto both = torch::log_softmax(predict(torch::cat({x, x}, 0), t, true), -1);

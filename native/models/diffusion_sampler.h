@@ -42,6 +42,10 @@ std::vector<int64_t> sampling_steps(int64_t schedule_steps, int64_t steps);
 struct KnownTokens {
   torch::Tensor tokens;  // int64 codes
   torch::Tensor keep;    // bool
+  // Shown noised: at each step t the denoiser sees the known tokens as the forward process would leave them at t
+  // (mostly [MASK] early on), as in training, instead of clean; the x0 prediction stays one-hot and the result
+  // still holds them exactly.
+  bool noised = false;
   bool empty() const { return !keep.defined(); }
 };
 

@@ -370,7 +370,7 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
     auto position_in_window = torch::arange(window.begin, window.end, torch::kLong);
     auto keep = (position_in_window < window.first_new) | given.narrow(0, window.begin, length);
     KnownTokens known;
-    if (keep.any().item<bool>()) known = {timeline.narrow(1, window.begin, length), keep};
+    if (keep.any().item<bool>()) known = {timeline.narrow(1, window.begin, length), keep, request.noised_context};
     const int64_t done_before = steps * int64_t(w);
     ProgressFn window_progress;
     if (progress)

@@ -83,7 +83,9 @@ struct Segment {
 // Longest timeline one request may produce; longer work is several requests (each continues the last).
 inline constexpr double kMaxTimelineSeconds = 600.0;
 // Given motion each window of a timeline sees next to the tokens it samples, unless the request says otherwise.
-inline constexpr double kDefaultContextSeconds = 1.6;
+// Chosen by `moddm eval --rows moddm,continued` (docs/RESULTS.md, "Continuing given motion"): with more context
+// the new part follows the caption less (action accuracy 0.72 at 0.8 s, 0.76 at 0.4 s against 0.94 from scratch).
+inline constexpr double kDefaultContextSeconds = 0.4;
 
 // What to generate. The new motion is a timeline of segments, each sampled in windows of at most the model's
 // max_tokens; every window after the first is in-painted after (and the last one before) the tokens around it, so
@@ -97,6 +99,9 @@ struct GenerationRequest {
   std::vector<int64_t> before;  // given tokens the new motion continues (a clip, an earlier generation)
   std::vector<int64_t> after;   // given tokens the new motion leads into (in-betweening)
   double context_seconds = kDefaultContextSeconds;
+  // The given tokens of each window are shown noised to its step (KnownTokens::noised): shown clean from the first
+  // step, unlike anything in training, they pull the new part towards their own action.
+  bool noised_context = true;
 };
 
 // Where a caption's motion lies on the timeline, in tokens.

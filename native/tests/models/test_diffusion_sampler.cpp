@@ -169,6 +169,30 @@ TEST(DiffusionInpainting, KnownTokensNeverChangeAtAnyStep) {
                            sample_tokens(sch, plain, 3, L, o, {}, {given, torch::zeros({L}, torch::kBool)})));
 }
 
+TEST(DiffusionInpainting, NoisedKnownTokensAreRevealedStepByStepAndKeptInTheResult) {
+  torch::manual_seed(9);
+  MaskAndReplaceSchedule sch(K, T);
+  NoisyPredictor p;
+  auto given = torch::randint(0, K, {L}, torch::kLong);
+  auto keep = torch::zeros({L}, torch::kBool);
+  keep.narrow(0, 0, 5).fill_(true);
+  std::vector<double> shown;  // share of the known positions shown as their token, per step
+  X0Predictor predict = [&](const torch::Tensor& x_t, int64_t t, bool w) {
+    auto rows = x_t.narrow(0, 0, 3).masked_select(keep.expand({3, L}));
+    shown.push_back((rows == given.masked_select(keep).repeat({3})).to(torch::kFloat).mean().item<double>());
+    return p(x_t, t, w);
+  };
+  SamplingOptions o;
+  o.seed = 4;
+  KnownTokens known{given, keep, /*noised=*/true};
+  auto out = sample_tokens(sch, predict, 3, L, o, {}, known);
+  for (int64_t r = 0; r < 3; ++r) EXPECT_TRUE(torch::equal(out[r].masked_select(keep), given.masked_select(keep)));
+  ASSERT_EQ(shown.size(), size_t(T));
+  EXPECT_LT(shown.front(), 0.2) << "at t = T the forward process has masked nearly every token";
+  EXPECT_DOUBLE_EQ(shown.back(), 1.0) << "at t = 1 nearly none";
+  EXPECT_TRUE(torch::equal(out, sample_tokens(sch, predict, 3, L, o, {}, known))) << "deterministic for a seed";
+}
+
 TEST(DiffusionInpainting, OracleFillsTheGapFromTheGivenTokens) {
   MaskAndReplaceSchedule sch(K, T);
   // Each sample is given its first and last two tokens; the oracle reads the first one from x_t at every step
