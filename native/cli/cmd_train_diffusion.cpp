@@ -13,7 +13,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout"}));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights"}));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -25,6 +25,7 @@ int run(const std::vector<std::string>& argv) {
   o.threads = args.get_int("threads", o.threads);
   o.resume = args.has("resume");
   o.init_from = args.get("init-from", "");
+  o.source_weights = moddm::parse_source_weights(args.get("source-weights", ""));
   o.token_search = moddm::cli::token_search_flags(args, o.token_search);
   o.val_every = args.get_int("val-every", int(o.val_every));
   o.checkpoint_every = args.get_int("checkpoint-every", int(o.checkpoint_every));

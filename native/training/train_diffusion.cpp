@@ -296,6 +296,9 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   MotionDatasetOptions dopts;
   dopts.min_frames = fpt;
   MotionDataset train_set = MotionDataset::load(o.data_dir, "train", dopts);
+  // Checked before the clips are tokenized, so that a misspelt source name fails at once.
+  const std::map<std::string, double> source_weights =
+      o.source_weights.empty() ? std::map<std::string, double>{} : resolve_source_weights(train_set, o.source_weights);
   const bool has_val = fs::exists(fs::path(o.data_dir) / "val.txt");
   std::vector<TokenClip> train_clips = tokenize_dataset(
       tokenizer, train_set, (fs::path(o.model_dir) / "tokens_train.json").string(), o.token_search, o.progress ? [&](int64_t d, int64_t n, const std::string& s) { return o.progress(0, o.iterations, s + " " + std::to_string(d) + "/" + std::to_string(n)); } : ProgressFn{});
@@ -438,6 +441,17 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
 
   model->train();
   std::uniform_int_distribution<size_t> pick(0, train_segments.size() - 1);
+  // With source weights a caption is drawn by its source's share instead; the plain draw keeps older runs' stream.
+  std::discrete_distribution<size_t> pick_weighted;
+  if (!source_weights.empty()) {
+    std::vector<std::string> segment_sources;
+    for (const TokenSegment& segment : train_segments) segment_sources.push_back(train_set.clip(segment.clip).source);
+    const std::vector<double> weights = source_item_weights(segment_sources, source_weights);
+    pick_weighted = std::discrete_distribution<size_t>(weights.begin(), weights.end());
+    std::string line = "source weights of the training captions:";
+    for (const auto& [name, w] : source_weights) line += " " + name + " " + format_double(w, 3);
+    log(line);
+  }
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   double run_loss = 0, run_vb = 0, run_aux = 0;
   int64_t run_n = 0;
@@ -455,7 +469,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     std::vector<const TokenSegment*> rows;
     std::vector<bool> drop;
     for (int64_t b = 0; b < o.batch; ++b) {
-      rows.push_back(&train_segments[pick(rng)]);
+      rows.push_back(&train_segments[source_weights.empty() ? pick(rng) : pick_weighted(rng)]);
       drop.push_back(unit(rng) < config.caption_drop);
     }
     TokenBatch batch = make_batch(train_clips, rows, config.denoiser.max_tokens, schedule.mask_index(), rng);

@@ -83,6 +83,9 @@ struct TrainDiffusionOptions {
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;
   int64_t val_samples = 512;  // validation (segment, step) pairs, fixed across the run
+  // Share of the training captions drawn from each source of the prepared set (labels.tsv's dataset column),
+  // uniform within a source; empty: every caption segment equally likely, as before the option.
+  SourceWeights source_weights;
   std::string command_line;
   ProgressFn progress;
   std::function<void(const std::string&)> log;

@@ -12,6 +12,7 @@
 #include "motion/npy.h"
 #include "models/vqvae.h"
 #include "training/motion_dataset.h"
+#include "training/train_diffusion.h"
 #include "training/train_vq.h"
 
 namespace fs = std::filesystem;
@@ -25,6 +26,7 @@ fs::path make_two_source_dataset(const std::string& name, bool dataset_column = 
   const fs::path dir = fs::temp_directory_path() / ("moddm_test_sources_" + name + "_" + std::to_string(::getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir / "new_joint_vecs");
+  fs::create_directories(dir / "texts");
   const NpyArray clip = read_npy(std::string(MODDM_FIXTURES) + "/012314_new_joint_vecs.npy");
   struct Part {
     std::string id, source;
@@ -40,6 +42,9 @@ fs::path make_two_source_dataset(const std::string& name, bool dataset_column = 
     part.shape = {p.end - p.begin, kFeatureDim};
     part.data.assign(clip.data.begin() + p.begin * kFeatureDim, clip.data.begin() + p.end * kFeatureDim);
     write_npy((dir / "new_joint_vecs" / (p.id + ".npy")).string(), part);
+    std::ofstream(dir / "texts" / (p.id + ".txt"))
+        << (p.source == "big" ? "a person walks forward#a/DET person/NOUN walk/VERB forward/ADV#0.0#0.0\n"
+                              : "a person hops#a/DET person/NOUN hop/VERB#0.0#0.0\n");
     train << p.id << "\n";
     labels << p.id << "\tmotion/" << p.id << "\t\t\t0\t" << p.end - p.begin << (dataset_column ? "\t" + p.source : "")
            << "\n";
@@ -165,11 +170,12 @@ TEST(SourceWeights, SetNormalisationReplacesMeanAndStd) {
   fs::remove_all(dir);
 }
 
-TEST(SourceWeights, FineTuneKeepsTheModelsNormalisationThroughResume) {
-  const fs::path data = make_two_source_dataset("finetune");
+namespace {
+
+TrainVqOptions tiny_vq(const fs::path& data, const fs::path& model) {
   TrainVqOptions base;
   base.data_dir = data.string();
-  base.model_dir = (data / "base").string();
+  base.model_dir = model.string();
   base.config.width = 32;
   base.config.code_dim = 16;
   base.config.codebook_size = 32;
@@ -181,6 +187,44 @@ TEST(SourceWeights, FineTuneKeepsTheModelsNormalisationThroughResume) {
   base.threads = 1;
   base.val_every = 0;
   base.checkpoint_every = 0;
+  return base;
+}
+
+}  // namespace
+
+TEST(SourceWeights, TrainDiffusionDrawsCaptionsBySourceAndRefusesUnknownNames) {
+  const fs::path data = make_two_source_dataset("diffusion");
+  train_vq(tiny_vq(data, data / "model"));
+  TrainDiffusionOptions o;
+  o.data_dir = data.string();
+  o.model_dir = (data / "model").string();
+  o.iterations = 2;
+  o.batch = 4;
+  o.val_every = 0;
+  o.checkpoint_every = 0;
+  o.config.denoiser.width = 32;
+  o.config.denoiser.layers = 1;
+  o.config.denoiser.heads = 2;
+  o.config.denoiser.steps = 10;
+  o.config.text.width = 32;
+  o.config.text.layers = 1;
+  o.config.text.heads = 2;
+  o.source_weights = parse_source_weights("big=0.5,cmu=0.5");
+  EXPECT_THROW(train_diffusion(o), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(data / "model" / "tokens_train.json")) << "refused before tokenizing";
+  o.source_weights = parse_source_weights("big=0.3,small=0.7");
+  std::vector<std::string> lines;
+  o.log = [&lines](const std::string& line) { lines.push_back(line); };
+  EXPECT_EQ(train_diffusion(o).step, 2);
+  EXPECT_TRUE(std::any_of(lines.begin(), lines.end(), [](const std::string& l) {
+    return l.find("source weights of the training captions: big 0.3 small 0.7") != std::string::npos;
+  }));
+  fs::remove_all(data);
+}
+
+TEST(SourceWeights, FineTuneKeepsTheModelsNormalisationThroughResume) {
+  const fs::path data = make_two_source_dataset("finetune");
+  TrainVqOptions base = tiny_vq(data, data / "base");
   train_vq(base);
   // The set's normalisation changes (as merging in a second source changes it).
   NpyArray stdev = read_npy((data / "Std.npy").string());
