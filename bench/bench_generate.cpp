@@ -1,5 +1,6 @@
 // Time to generate an 8-second motion (40 tokens) with a trained model: all T steps and 25-step strided
-// sampling, with guidance (one batched pass of 2 rows per step) and without.
+// sampling, with guidance (one batched pass of 2 rows per step) and without; then a 30-second prompt of five
+// clauses, sampled in windows that each in-paint after the one before.
 // Usage: bench_generate [MODEL_DIR (default models/default)] [--threads N]
 #include <chrono>
 #include <cstdio>
@@ -40,6 +41,16 @@ int main(int argc, char** argv) {
         std::printf("%-10lld %-9.1f %-7d %10.3f %12.2f\n", (long long)steps, guidance, 1, s, 1000.0 * s / double(steps));
       }
     }
+    moddm::GenerationRequest chained = warm;
+    chained.prompt = "a person walks forward, then runs forward, and then waves with the left hand; after that walks "
+                     "backwards, afterwards bows";
+    chained.seconds = 30.0;
+    chained.sampling = generator->default_sampling();
+    const size_t windows = generator->plan_windows(chained).size();
+    auto start = std::chrono::steady_clock::now();
+    generator->generate(chained);
+    double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    std::printf("30 s, 5 clauses, %zu windows, T = %lld, the model's guidance: %.3f s\n", windows, (long long)T, s);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_generate: %s\n", e.what());
     return 1;
