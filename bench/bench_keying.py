@@ -3,12 +3,13 @@ per-frame keyframe_insert baseline writing the same channels.
 Run: blender -b --factory-startup -P bench/bench_keying.py"""
 import os
 import sys
-import time
 
 import bpy
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "addon"))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from timing import best_of  # noqa: E402
 from moddm import keying, native  # noqa: E402
 from moddm.armature import create_reference_armature  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
@@ -21,15 +22,6 @@ joints = keying.resample(joints, len(joints) - 1, FRAMES - 1)  # stretch the cli
 obj = create_reference_armature(bpy.context, mannequin=False)
 binding = RigBinding(obj, 'REFERENCE')
 scene = bpy.context.scene
-
-
-def best_of(runs, work):
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 native_s = best_of(5, lambda: native.require("solve_pose")(joints, binding.rest))

@@ -3,13 +3,14 @@ and twist bones): binding the rig, solving with the foot cleanup's floor settlin
 Target: under 200 ms. Run: blender -b --factory-startup -P bench/bench_retarget.py"""
 import os
 import sys
-import time
 
 import bpy
 import numpy as np
 from mathutils import Vector
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "addon"))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from timing import best_of  # noqa: E402
 from moddm import contacts, keying, native  # noqa: E402
 from moddm.armature import rest_heads  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
@@ -76,15 +77,6 @@ def rig():
     extra("HeadTop_End", bones[skeleton.joint_names.index("head")], (0, 10, 0))
     bpy.ops.object.mode_set(mode='OBJECT')
     return obj
-
-
-def best_of(runs, work):
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 obj = rig()

@@ -267,11 +267,7 @@ std::vector<std::vector<std::string>> WordNetLexicon::synonym_sets(const std::st
   return out;
 }
 
-std::vector<std::vector<std::string>> WordNetLexicon::hypernym_sets(const std::string& lemma, PartOfSpeech pos,
-                                                                   int depth) const {
-  if (depth < 1) return {};
-  std::lock_guard<std::mutex> lock(cache_mutex_);
-  std::vector<uint32_t> level = ranked_senses(lemma, pos);
+std::vector<uint32_t> WordNetLexicon::climb_hypernyms(std::vector<uint32_t> level, PartOfSpeech pos, int depth) const {
   for (int d = 0; d < depth && !level.empty(); ++d) {
     std::vector<uint32_t> next;
     for (uint32_t offset : level)
@@ -279,6 +275,14 @@ std::vector<std::vector<std::string>> WordNetLexicon::hypernym_sets(const std::s
         if (std::find(next.begin(), next.end(), h) == next.end()) next.push_back(h);
     level = std::move(next);
   }
+  return level;
+}
+
+std::vector<std::vector<std::string>> WordNetLexicon::hypernym_sets(const std::string& lemma, PartOfSpeech pos,
+                                                                   int depth) const {
+  if (depth < 1) return {};
+  std::lock_guard<std::mutex> lock(cache_mutex_);
+  const std::vector<uint32_t> level = climb_hypernyms(ranked_senses(lemma, pos), pos, depth);
   std::vector<std::vector<std::string>> out;
   for (uint32_t offset : level) out.push_back(synset(offset, pos).words);
   return out;
@@ -303,14 +307,7 @@ std::vector<std::vector<std::string>> WordNetLexicon::backoff_sets(const std::st
   if (depth < 0) return {};
   std::lock_guard<std::mutex> lock(cache_mutex_);
   const std::string self = display_of(key_of(lemma));
-  std::vector<uint32_t> level = backoff_senses(lemma, pos);
-  for (int d = 0; d < depth && !level.empty(); ++d) {
-    std::vector<uint32_t> next;
-    for (uint32_t offset : level)
-      for (uint32_t h : synset(offset, pos).hypernyms)
-        if (std::find(next.begin(), next.end(), h) == next.end()) next.push_back(h);
-    level = std::move(next);
-  }
+  const std::vector<uint32_t> level = climb_hypernyms(backoff_senses(lemma, pos), pos, depth);
   std::vector<std::vector<std::string>> out;
   for (uint32_t offset : level) {
     const Synset& s = synset(offset, pos);

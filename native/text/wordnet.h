@@ -78,6 +78,8 @@ class WordNetLexicon {
 
   const IndexEntry* find(const std::string& lemma, PartOfSpeech pos) const;
   std::vector<uint32_t> ranked_senses(const std::string& lemma, PartOfSpeech pos) const;
+  // The synsets `depth` hypernym levels above `level` (distinct, in order of first appearance).
+  std::vector<uint32_t> climb_hypernyms(std::vector<uint32_t> level, PartOfSpeech pos, int depth) const;
   std::vector<uint32_t> backoff_senses(const std::string& lemma, PartOfSpeech pos) const;
   const Synset& synset(uint32_t offset, PartOfSpeech pos) const;
 
