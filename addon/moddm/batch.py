@@ -81,7 +81,7 @@ def main(argv):
     parser.add_argument("--seconds", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--model", default="")
-    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--steps", type=int, default=None, help="default: all of the model's")
     parser.add_argument("--guidance", type=float, default=None, help="default: the model's tuned scale")
     parser.add_argument("--no-foot-contacts", dest="foot_contacts", action="store_false")
     try:

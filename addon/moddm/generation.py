@@ -70,7 +70,7 @@ class Request:
     seconds: float = 4.0
     variations: int = 1
     guidance: Optional[float] = None  # None: the model's tuned default
-    steps: int = 100
+    steps: Optional[int] = None  # None: all of the model's diffusion steps
     seed: int = 0
     truncation: Optional[float] = None  # None: the model's tuned default
     segments: Optional[List[Tuple[str, float]]] = None  # [(caption, seconds)] instead of prompt and seconds
@@ -115,14 +115,15 @@ class Request:
                 raise ModdmError(f"the duration {seconds:.2f} s is shorter than the model's {shortest:g} s")
         if self.variations < 1:
             raise ModdmError("ask for at least one variation")
-        if self.steps < 1:
-            raise ModdmError("use at least one diffusion step")
+        if self.steps is not None and self.steps < 1:
+            raise ModdmError("use at least one diffusion step (or none given: all of the model's)")
         if self.guidance is not None and self.guidance < 0.0:
             raise ModdmError("the guidance scale cannot be negative")
         if self.truncation is not None and not 0.0 < self.truncation <= 1.0:
             raise ModdmError(f"the truncation must be in (0, 1] (got {self.truncation})")
         return Request(prompt, float(self.seconds), int(self.variations), _float_or_none(self.guidance),
-                       int(self.steps), int(self.seed), _float_or_none(self.truncation), segments)
+                       None if self.steps is None else int(self.steps), int(self.seed),
+                       _float_or_none(self.truncation), segments)
 
 
 def generate(request, model_dir, progress=None, before=None, after=None, plan=None):

@@ -28,7 +28,7 @@ def _request(settings, limits=None, context_seconds=0.0, seconds=None):
     guidance = None if settings.model_guidance else settings.guidance
     seconds = settings.seconds if seconds is None else seconds
     return generation.Request(settings.prompt, seconds, settings.variations, guidance,
-                              settings.steps, settings.seed, segments=_segments(settings)
+                              settings.steps or None, settings.seed, segments=_segments(settings)
                               ).validate(limits, context_seconds)
 
 
@@ -181,7 +181,7 @@ class MODDM_OT_generate(_BackgroundGeneration, bpy.types.Operator):
         binding = _target(context, settings)
         model_dir = _model_dir(context)
         request = _request(settings, generation.loaded_limits(model_dir))
-        return (lambda progress: generation.generate(request, model_dir, progress)), request.steps, \
+        return (lambda progress: generation.generate(request, model_dir, progress)), request.steps or 1, \
             (request, model_dir)
 
     def _apply(self, context, motions, state):
@@ -212,7 +212,7 @@ class _EditOperator(_BackgroundGeneration):
         model_dir = _model_dir(context)
         request = _request(settings, generation.loaded_limits(model_dir), edit.context_seconds, edit.seconds)
         state = (request, model_dir, edit, binding.object.name)
-        return (lambda progress: editing.run(edit, request, model_dir, progress)), request.steps, state
+        return (lambda progress: editing.run(edit, request, model_dir, progress)), request.steps or 1, state
 
     def _apply(self, context, result, state):
         request, model_dir, edit, rig_name = state

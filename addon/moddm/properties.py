@@ -27,7 +27,8 @@ class MODDM_PG_settings(bpy.types.PropertyGroup):
                                  description="Use the guidance scale the model was tuned with")
     guidance: FloatProperty(name="Guidance", description="Classifier-free guidance scale (1 = none)", default=4.0,
                             min=0.0, soft_max=10.0)
-    steps: IntProperty(name="Steps", description="Diffusion steps", default=100, min=1, soft_max=200)
+    steps: IntProperty(name="Steps", default=0, min=0,
+                       description="Diffusion steps; 0 takes all of the model's (fewer jump with a stride: faster)")
     seed: IntProperty(name="Seed", description="Random seed", default=0, min=0)
     target: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
                             description="Rig to key; empty: the active object")

@@ -138,7 +138,7 @@ def main(argv):
     parser.add_argument("--samples", type=int, default=16)
     parser.add_argument("--seconds", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--steps", type=int, default=None, help="default: all of the model's")
     parser.add_argument("--model", default="")
     try:
         args = parser.parse_args(argv)
