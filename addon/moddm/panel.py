@@ -82,15 +82,19 @@ class MODDM_UL_segments(bpy.types.UIList):
         split.prop(item, "seconds", text="")
 
 
-class MODDM_PT_segments(bpy.types.Panel):
-    """Exact control over a chained motion: each row is generated in turn for its seconds"""
-    bl_label = "Segments"
-    bl_idname = "MODDM_PT_segments"
+class _SubPanel:
+    """Where the sub-panels of the moddm tab sit, closed at first."""
     bl_parent_id = "MODDM_PT_generate"
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "moddm"
     bl_options = {'DEFAULT_CLOSED'}
+
+
+class MODDM_PT_segments(_SubPanel, bpy.types.Panel):
+    """Exact control over a chained motion: each row is generated in turn for its seconds"""
+    bl_label = "Segments"
+    bl_idname = "MODDM_PT_segments"
 
     def draw_header(self, context):
         self.layout.prop(context.scene.moddm, "use_segments", text="")
@@ -108,15 +112,10 @@ class MODDM_PT_segments(bpy.types.Panel):
             layout.label(text="Empty: the prompt is used", icon='INFO')
 
 
-class MODDM_PT_edit(bpy.types.Panel):
+class MODDM_PT_edit(_SubPanel, bpy.types.Panel):
     """Continue, in-between or regenerate the rig's motion with the prompt; each makes a new action"""
     bl_label = "Edit motion"
     bl_idname = "MODDM_PT_edit"
-    bl_parent_id = "MODDM_PT_generate"
-    bl_space_type = 'VIEW_3D'
-    bl_region_type = 'UI'
-    bl_category = "moddm"
-    bl_options = {'DEFAULT_CLOSED'}
 
     def draw(self, context):
         settings = context.scene.moddm

@@ -287,8 +287,13 @@ std::vector<PlannedSegment> MotionGenerator::plan_segments(const GenerationReque
 }
 
 std::vector<TimelineWindow> MotionGenerator::plan_windows(const GenerationRequest& request) const {
+  return plan_windows(request, plan_segments(request));
+}
+
+std::vector<TimelineWindow> MotionGenerator::plan_windows(const GenerationRequest& request,
+                                                          const std::vector<PlannedSegment>& segments) const {
   std::vector<int64_t> tokens;
-  for (const PlannedSegment& segment : plan_segments(request)) tokens.push_back(segment.tokens);
+  for (const PlannedSegment& segment : segments) tokens.push_back(segment.tokens);
   return plan_timeline(int64_t(request.before.size()), tokens, int64_t(request.after.size()),
                        config().denoiser.max_tokens, config().min_tokens, context_tokens(request.context_seconds));
 }
@@ -311,7 +316,7 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
     throw std::invalid_argument("count must be between 1 and 64, got " + std::to_string(request.count));
   GenerationResult result;
   result.segments = plan_segments(request);
-  const std::vector<TimelineWindow> windows = plan_windows(request);
+  const std::vector<TimelineWindow> windows = plan_windows(request, result.segments);
   const int64_t K = config().denoiser.num_codes;
   for (const auto* given : {&request.before, &request.after})
     for (int64_t token : *given)

@@ -183,6 +183,9 @@ class MotionGenerator {
   const std::string& directory() const { return dir_; }
 
  private:
+  // The windows of a request whose segments are already planned (the clauses are split once per generation).
+  std::vector<TimelineWindow> plan_windows(const GenerationRequest& request,
+                                           const std::vector<PlannedSegment>& segments) const;
   MotionGenerator(std::string dir, MotionTokenizer tokenizer, MotionDiffusion model, Vocabulary vocabulary,
                   nlohmann::json manifest);
   std::string dir_;

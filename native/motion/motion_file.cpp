@@ -13,6 +13,23 @@
 
 namespace moddm {
 
+namespace {
+
+// A JSON array of rows of `width` numbers as a matrix; a row of another width names itself.
+Features json_rows(const nlohmann::json& array, int width, const char* what) {
+  const auto rows = array.get<std::vector<std::vector<double>>>();
+  Features out(Eigen::Index(rows.size()), width);  // the row-major matrix Joints and Features share
+  for (size_t r = 0; r < rows.size(); ++r) {
+    if (rows[r].size() != size_t(width))
+      throw std::invalid_argument(std::string(what) + " row " + std::to_string(r) + " has " +
+                                  std::to_string(rows[r].size()) + " values, not " + std::to_string(width));
+    for (int c = 0; c < width; ++c) out(Eigen::Index(r), c) = rows[r][size_t(c)];
+  }
+  return out;
+}
+
+}  // namespace
+
 MotionFile read_motion_file(const std::string& path) {
   const std::string ext = std::filesystem::path(path).extension().string();
   if (!std::filesystem::is_regular_file(path)) throw std::runtime_error(path + ": no such motion file");
@@ -34,28 +51,14 @@ MotionFile read_motion_file(const std::string& path) {
       const nlohmann::json j = nlohmann::json::parse(std::ifstream(path));
       if (!j.contains("features") || !j["features"].is_array() || j["features"].empty())
         throw std::invalid_argument("a .json motion needs the \"features\" rows that `moddm generate --out x.json` writes");
-      const auto rows = j["features"].get<std::vector<std::vector<double>>>();
-      out.features.resize(Eigen::Index(rows.size()), kFeatureDim);
-      for (size_t r = 0; r < rows.size(); ++r) {
-        if (rows[r].size() != size_t(kFeatureDim))
-          throw std::invalid_argument("feature row " + std::to_string(r) + " has " + std::to_string(rows[r].size()) +
-                                      " values, not " + std::to_string(kFeatureDim));
-        for (int c = 0; c < kFeatureDim; ++c) out.features(Eigen::Index(r), c) = rows[r][size_t(c)];
-      }
+      out.features = json_rows(j["features"], kFeatureDim, "feature");
       // The joints it was written with say where the motion stands (a continuation's joints are spliced).
-      out.placed = j.contains("joints") && j["joints"].is_array() && j["joints"].size() == rows.size();
+      out.placed = j.contains("joints") && j["joints"].is_array() && j["joints"].size() == j["features"].size();
       if (!out.placed) {
         joints = features_to_joints(out.features);
         return out;
       }
-      const auto joint_rows = j["joints"].get<std::vector<std::vector<double>>>();
-      joints.resize(out.features.rows(), 3 * kNumJoints);
-      for (size_t r = 0; r < joint_rows.size(); ++r) {
-        if (joint_rows[r].size() != size_t(3 * kNumJoints))
-          throw std::invalid_argument("joint row " + std::to_string(r) + " has " + std::to_string(joint_rows[r].size()) +
-                                      " values, not " + std::to_string(3 * kNumJoints));
-        for (int c = 0; c < 3 * kNumJoints; ++c) joints(Eigen::Index(r), c) = joint_rows[r][size_t(c)];
-      }
+      joints = json_rows(j["joints"], 3 * kNumJoints, "joint");
       validate_joints(joints, 1);
       return out;
     } else {

@@ -18,9 +18,9 @@ inline std::filesystem::path cmu_folder() {
   return paths.size() == 3 ? std::filesystem::path(paths[0]).parent_path() : std::filesystem::path();
 }
 
-// Rows of one of its TSV files as column name -> value.
-inline std::vector<std::map<std::string, std::string>> cmu_table(const std::string& file) {
-  std::ifstream in(cmu_folder() / file);
+// Rows of a TSV file with a header line as column name -> value (CRLF line ends tolerated).
+inline std::vector<std::map<std::string, std::string>> read_tsv(const std::filesystem::path& path) {
+  std::ifstream in(path);
   std::vector<std::string> header;
   std::vector<std::map<std::string, std::string>> rows;
   for (std::string line; std::getline(in, line);) {
@@ -36,6 +36,11 @@ inline std::vector<std::map<std::string, std::string>> cmu_table(const std::stri
     for (size_t i = 0; i < header.size(); ++i) row[header[i]] = i < fields.size() ? fields[i] : "";
   }
   return rows;
+}
+
+// Rows of one of the CMU set's TSV files.
+inline std::vector<std::map<std::string, std::string>> cmu_table(const std::string& file) {
+  return read_tsv(cmu_folder() / file);
 }
 
 }  // namespace moddm::test

@@ -70,24 +70,6 @@ fs::path cmu_subset(const fs::path& root) {
   return to;
 }
 
-std::vector<std::map<std::string, std::string>> read_tsv(const fs::path& file) {
-  std::ifstream in(file);
-  std::vector<std::string> header;
-  std::vector<std::map<std::string, std::string>> rows;
-  for (std::string line; std::getline(in, line);) {
-    std::vector<std::string> fields;
-    std::istringstream s(line);
-    for (std::string field; std::getline(s, field, '\t');) fields.push_back(field);
-    if (header.empty()) {
-      header = fields;
-      continue;
-    }
-    auto& row = rows.emplace_back();
-    for (size_t i = 0; i < header.size(); ++i) row[header[i]] = i < fields.size() ? fields[i] : "";
-  }
-  return rows;
-}
-
 std::set<std::string> split_ids(const fs::path& out, const std::string& split) {
   std::ifstream in(out / (split + ".txt"));
   std::set<std::string> ids;
@@ -140,7 +122,7 @@ TEST_F(PrepareMergeTest, LabelsNameEachClipsSourceAndIdsStayUnique) {
   EXPECT_EQ(summary_.sources[1].name, "cmu");
   EXPECT_EQ(summary_.sources[0].source_files, static_cast<int64_t>(kBandaiClips.size()));
   EXPECT_EQ(summary_.sources[1].source_files, static_cast<int64_t>(kCmuTrials.size()));
-  const auto rows = read_tsv(root_ / "out" / "labels.tsv");
+  const auto rows = test::read_tsv(root_ / "out" / "labels.tsv");
   ASSERT_EQ(static_cast<int64_t>(rows.size()), summary_.clips);
   std::set<std::string> ids;
   std::map<std::string, int64_t> per_source;
@@ -170,7 +152,7 @@ TEST_F(PrepareMergeTest, EachSourceKeepsItsOwnSplitRule) {
   const std::map<std::string, std::string> cmu_split{
       {"motion/01_01", "train"}, {"motion/02_01", "train"}, {"motion/07_02", "val"}, {"motion/55_01", "val"}};
   std::map<std::string, std::set<std::string>> splits_of_recording;
-  for (const auto& row : read_tsv(root_ / "out" / "labels.tsv")) {
+  for (const auto& row : test::read_tsv(root_ / "out" / "labels.tsv")) {
     const std::string& recording = row.at("source");
     splits_of_recording[recording].insert(split_of.at(row.at("id")));
     if (row.at("dataset") == "cmu")
@@ -187,7 +169,7 @@ TEST_F(PrepareMergeTest, MeanCoversTheMergedTrainingSplit) {
   Eigen::ArrayXd sum = Eigen::ArrayXd::Zero(kFeatureDim);
   int64_t rows = 0;
   std::set<std::string> sources;
-  const auto labels = read_tsv(root_ / "out" / "labels.tsv");
+  const auto labels = test::read_tsv(root_ / "out" / "labels.tsv");
   for (const auto& id : split_ids(root_ / "out", "train")) {
     const Features f = features_from_npy(read_npy((root_ / "out" / "new_joint_vecs" / (id + ".npy")).string()));
     sum += f.colwise().sum().transpose().array();
