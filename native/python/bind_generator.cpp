@@ -228,6 +228,9 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
       .def("word_mappings", [](const PyGenerator& g, const std::string& prompt) {
         return mapping_list(g.generator->encode_prompt(prompt).mappings);
       }, py::arg("prompt"), "how the model would read the words of `prompt` it does not know")
+      .def("encode_prompt", [](const PyGenerator& g, const std::string& prompt) {
+        return g.generator->encode_prompt(prompt).ids;
+      }, py::arg("prompt"), "the word ids the text encoder reads for one caption (no clause splitting)")
       .def("coverage", [](const PyGenerator& g, const std::string& prompt) {
         return coverage_list(g.generator->coverage(prompt));
       }, py::arg("prompt"), "how well the model knows the content words of each clause of `prompt` (as last_coverage)")
