@@ -4,8 +4,7 @@
           [--format bvh|fbx|glb|blend] [--seconds S] [--seed N] [--model DIR] [--steps N] [--guidance G]
           [--no-foot-contacts]
 
-prompts.txt: one prompt per line (blank lines and lines starting with # are ignored).
-prompts.csv: columns prompt[,seconds[,seed[,name]]], an optional header row naming them.
+prompts.txt / prompts.csv: see prompt_file.py.
 A prompt that cannot be generated is reported and skipped; the exit code is 1 if any failed."""
 import os
 import sys
@@ -16,8 +15,6 @@ if __name__ == "__main__":  # run as a script: import the add-on package from th
     sys.exit(main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []))
 
 import argparse  # noqa: E402
-import csv  # noqa: E402
-import re  # noqa: E402
 import time  # noqa: E402
 
 import bpy  # noqa: E402
@@ -26,35 +23,8 @@ from . import generation  # noqa: E402
 from .armature import create_reference_armature  # noqa: E402
 from .export import FORMATS, export  # noqa: E402
 from .native import ModdmError, Skeleton  # noqa: E402
+from .prompt_file import file_name, read_prompts  # noqa: E402
 from .retarget import RigBinding  # noqa: E402
-
-
-def read_prompts(path, seconds, seed):
-    """[(line, name, Request)]; values that do not parse are kept so the job reports them."""
-    if not os.path.isfile(path):
-        raise ModdmError(f"no prompt file at '{path}'")
-    with open(path, newline="", encoding="utf-8") as f:
-        if path.lower().endswith(".csv"):
-            rows = list(csv.reader(f))
-            if rows and rows[0] and rows[0][0].strip().lower() == "prompt":
-                rows = [(i + 2, r) for i, r in enumerate(rows[1:])]
-            else:
-                rows = [(i + 1, r) for i, r in enumerate(rows)]
-        else:
-            rows = [(i + 1, [line.rstrip("\n")]) for i, line in enumerate(f)
-                    if line.strip() and not line.lstrip().startswith("#")]
-    jobs = []
-    for line, row in rows:
-        if not row:
-            continue
-        cells = [c.strip() for c in row] + [""] * 4
-        jobs.append((line, cells[3], cells[0], cells[1] or seconds, cells[2] or seed))
-    return jobs
-
-
-def _file_name(index, name, prompt):
-    stem = re.sub(r"[^A-Za-z0-9]+", "_", name or prompt).strip("_")[:48] or "motion"
-    return f"{index:03d}_{stem}"
 
 
 def run_one(args, model_dir, index, name, prompt, seconds, seed):
@@ -69,7 +39,7 @@ def run_one(args, model_dir, index, name, prompt, seconds, seed):
     obj = create_reference_armature(context, mannequin=args.format != "bvh")
     generation.apply_features(context.scene, RigBinding(obj, 'REFERENCE'), features, generation.action_name(prompt),
                               args.foot_contacts)
-    path = os.path.join(args.out, _file_name(index, name, prompt) + "." + args.format)
+    path = os.path.join(args.out, file_name(index, name, prompt) + "." + args.format)
     return export(context, obj, path, args.format, Skeleton().fps)
 
 
