@@ -1,10 +1,12 @@
-// Time to generate an 8-second motion (40 tokens) with a trained model: all T steps and 25-step strided
-// sampling, with guidance (one batched pass of 2 rows per step) and without; then a 30-second prompt of five
-// clauses, sampled in windows that each in-paint after the one before.
+// Time to generate an 8-second motion (40 tokens) with a trained model: the denoiser's forward pass alone (one
+// guided step), all T steps and 25-step strided sampling, with guidance (one batched pass of 2 rows per step) and
+// without; then a 30-second prompt of five clauses, sampled in windows that each in-paint after the one before.
 // Usage: bench_generate [MODEL_DIR (default models/default)] [--threads N]
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <string>
+#include <vector>
 
 #include "models/motion_generator.h"
 #include "models/torch_runtime.h"
@@ -30,6 +32,26 @@ int main(int argc, char** argv) {
     warm.seconds = 8.0;
     warm.sampling.steps = 5;
     generator->generate(warm);  // first-call allocations out of the timings
+    {
+      // A second copy of the weights: the generator keeps its own model private.
+      moddm::Vocabulary vocabulary;
+      nlohmann::json manifest;
+      moddm::MotionDiffusion model = moddm::load_diffusion(dir, vocabulary, manifest);
+      torch::NoGradGuard no_grad;
+      const int64_t L = generator->tokens_for_seconds(warm.seconds);
+      auto text = model->condition({generator->encode_prompt(warm.prompt).ids, {}});
+      auto x = torch::randint(0, generator->config().denoiser.num_codes, {2, L}, torch::kLong);
+      auto t = torch::full({2}, T / 2, torch::kLong);
+      auto valid = torch::ones({2, L}, torch::kBool);
+      std::vector<double> ms;
+      for (int i = 0; i < 31; ++i) {
+        auto start = std::chrono::steady_clock::now();
+        model->forward(x, t, valid, text);
+        ms.push_back(1000.0 * std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+      }
+      std::nth_element(ms.begin(), ms.begin() + 15, ms.end());
+      std::printf("denoiser forward, 2 x %lld tokens (one guided step): %.2f ms (median of 31)\n", (long long)L, ms[15]);
+    }
     for (int64_t steps : {T, int64_t(25)}) {
       for (double guidance : {4.0, 1.0}) {
         moddm::GenerationRequest req = warm;

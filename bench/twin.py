@@ -344,3 +344,32 @@ def diffusion_loss(schedule, x0, x_t, t, logits, valid, p_t, aux_weight):
     w_aux = aux_weight * (2.0 - t.to(torch.float32) / schedule.T)
     w = 1.0 / (schedule.T * p_t.to(torch.float32))
     return ((vb + w_aux * aux) * w * n).sum() / n.sum(), vb, aux
+
+
+def main():
+    import argparse
+    p = argparse.ArgumentParser(description="Sample tokens with the twin alone in its process (for its time and "
+                                "peak memory); word ids from _moddm Generator.encode_prompt.")
+    p.add_argument("--model", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "models", "default"))
+    p.add_argument("--ids", type=int, nargs="*", default=[])
+    p.add_argument("--seconds", type=float, default=8.0)
+    p.add_argument("--steps", type=int, default=0)
+    p.add_argument("--guidance", type=float, default=None, help="default: the model's")
+    p.add_argument("--truncation", type=float, default=None, help="default: the model's")
+    p.add_argument("--count", type=int, default=1)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args()
+    configure_threads(a.threads)
+    model = load(a.model)
+    c = model.config
+    schedule = Schedule(c["denoiser"]["num_codes"], c["denoiser"]["steps"])
+    tokens = generate_tokens(model, schedule, a.ids, tokens_for_seconds(c, a.seconds), a.count, a.steps,
+                             c["sampling"]["guidance"] if a.guidance is None else a.guidance,
+                             c["sampling"]["truncation"] if a.truncation is None else a.truncation, a.seed)
+    for row in tokens.tolist():
+        print(" ".join(map(str, row)))
+
+
+if __name__ == "__main__":
+    main()
