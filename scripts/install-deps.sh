@@ -7,6 +7,7 @@ packages=(
   libgtest-dev libopenblas0-pthread   # OpenBLAS: LibTorch links libblas.so.3, the reference BLAS is ~20x slower
   wordnet-base                        # lemmas and synonyms for words outside the model's vocabulary
   blender python3-matplotlib xz-utils
+  python3-distributed                 # Dask: scripts/dask_batch.py fans batch generation out over workers
 )
 missing=()
 for p in "${packages[@]}"; do
