@@ -47,30 +47,31 @@ def keyed_rig():
     return obj
 
 
-def test_empty_prompt():
-    keyed_rig()
-    bpy.context.scene.moddm.prompt = "   "
-    expect_report(bpy.ops.moddm.generate, "prompt is empty")
-    # Invoked as from the panel's button (in background mode it runs synchronously).
-    expect_report(lambda: bpy.ops.moddm.generate('INVOKE_DEFAULT'), "prompt is empty")
-
-
 def test_zero_duration():
     keyed_rig()
-    bpy.context.scene.moddm.seconds = 0.0
-    expect_report(bpy.ops.moddm.generate, "duration must be positive")
+    settings = bpy.context.scene.moddm
+    row = settings.segments.add()
+    row.caption, row.seconds = "a person walks", 0.0
+    try:
+        expect_report(bpy.ops.moddm.generate, "needs a positive duration")
+        # Invoked as from the panel's button (in background mode it runs synchronously).
+        expect_report(lambda: bpy.ops.moddm.generate('INVOKE_DEFAULT'), "needs a positive duration")
+    finally:
+        settings.segments.clear()
 
 
 def test_too_long_duration():
     keyed_rig()
-    bpy.context.scene.moddm.seconds = 700.0  # over the model's whole-timeline limit (info['limits'])
+    # Over the model's whole-timeline limit (info['limits']), as a file saved with another model may hold it (the
+    # field itself stops at the model's maximum).
+    bpy.context.scene.moddm["seconds"] = 700.0
     expect_report(bpy.ops.moddm.generate, "longer than the model's 600 s")
 
 
 def test_too_short_duration():
     keyed_rig()
     bpy.context.scene.moddm.seconds = 1.0
-    expect_report(bpy.ops.moddm.generate, "shorter than the model's 2 s")
+    expect_report(bpy.ops.moddm.generate, f"shorter than the {generation.limits(MODEL_DIR)['min_tokens']} this model")
 
 
 def test_limits_from_model():
@@ -79,7 +80,9 @@ def test_limits_from_model():
     # property's 9.8 (9.800000190734863) and the limits themselves pass.
     for seconds in (limits["window_seconds"] + 5.0, 9.800000190734863, limits["max_seconds"], limits["min_seconds"]):
         generation.Request("walk", seconds).validate(limits)
-    for seconds, words in ((limits["max_seconds"] + 1.0, "longer"), (limits["min_seconds"] - 0.1, "shorter")):
+    # Counted in whole tokens: one token short of the shortest motion is refused.
+    token = limits["frames_per_token"] / limits["fps"]
+    for seconds, words in ((limits["max_seconds"] + 1.0, "longer"), (limits["min_seconds"] - token, "shorter")):
         try:
             generation.Request("walk", seconds).validate(limits)
         except ModdmError as error:
@@ -160,7 +163,7 @@ def test_bad_request_values():
 
 
 suite = Suite("test_bad_input")
-for test in (test_empty_prompt, test_zero_duration, test_non_armature_target, test_no_model,
+for test in (test_zero_duration, test_non_armature_target, test_no_model,
              test_rig_without_pelvis, test_missing_module, test_bad_request_values):
     suite.run(test)
 for test in (test_too_long_duration, test_too_short_duration, test_limits_from_model):

@@ -21,12 +21,13 @@ from moddm.retarget import RigBinding  # noqa: E402
 TOLERANCE = 0.01
 skeleton = native.Skeleton()
 folder = tempfile.mkdtemp(prefix="moddm_export_")
+PROMPT = "a person walks forward"  # the action's name, as a generation names it
 
 
 def keyed_fixture(mannequin=True):
     obj = create_reference_armature(bpy.context, mannequin=mannequin)
     features = fixture_features()
-    generation.apply_features(bpy.context.scene, RigBinding(obj), features, "walk", foot_contacts=False)
+    generation.apply_features(bpy.context.scene, RigBinding(obj), features, PROMPT, foot_contacts=False)
     return obj, generation.decode(features, skeleton, False)
 
 
@@ -64,11 +65,15 @@ def test_fbx_round_trip():
     path = export(bpy.context, obj, os.path.join(folder, "walk.fbx"), "fbx", skeleton.fps)
     reset()
     bpy.context.scene.render.fps = 20
-    bpy.ops.import_scene.fbx(filepath=path, anim_offset=0.0)
+    bpy.ops.import_scene.fbx(filepath=path)  # the importer's defaults: the take's time 0 lands on frame 1
     imported = [o for o in bpy.context.scene.objects if o.type == 'ARMATURE'][0]
     assert any(o.type == 'MESH' for o in bpy.context.scene.objects), "the mannequin is exported too"
+    # One take, named after the prompt (Blender prefixes the object), from the scene's start frame.
+    takes = [a.name for a in bpy.data.actions]
+    assert takes == [f"{imported.name}|{PROMPT}"], takes
     start, end = imported.animation_data.action.frame_range
-    assert (start, end) == (1.0, float(len(joints))), (start, end)
+    first = bpy.context.scene.frame_start
+    assert (start, end) == (first, first + len(joints) - 1.0), (start, end)
     heads = imported_heads(imported, range(1, len(joints) + 1))
     error = np.linalg.norm(heads - native.to_blender(joints), axis=-1)
     print(f"  fbx: max joint error {error.max() * 1000:.3f} mm")
@@ -102,7 +107,7 @@ def test_blend_and_bad_export():
     obj, _ = keyed_fixture()
     path = export(bpy.context, obj, os.path.join(folder, "walk.blend"), "blend", skeleton.fps)
     with bpy.data.libraries.load(path) as (data_from, _):
-        assert "walk" in data_from.actions
+        assert PROMPT in data_from.actions
     for bad in (lambda: export(bpy.context, obj, os.path.join(folder, "x.obj"), "obj", 20),
                 lambda: export(bpy.context, obj.children[0], os.path.join(folder, "x.bvh"), "bvh", 20)):
         try:

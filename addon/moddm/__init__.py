@@ -12,7 +12,7 @@ bl_info = {
 
 import bpy
 
-from . import operators, panel, preferences, properties
+from . import job, operators, panel, preferences, properties
 
 _modules = (properties, preferences, operators, panel)
 
@@ -22,9 +22,11 @@ def register():
         for cls in module.classes:
             bpy.utils.register_class(cls)
     properties.register()
+    job.register()
 
 
 def unregister():
+    job.unregister()
     properties.unregister()
     for module in reversed(_modules):
         for cls in reversed(module.classes):

@@ -16,6 +16,32 @@ def _select_only(context, objects):
     context.view_layer.objects.active = objects[0]
 
 
+def _export_fbx(armature, path):
+    """One take named after the action (the prompt) whose time 0 is the action's first frame, so an importer puts
+    it at its scene's start (Blender's puts time 0 at frame 1). The exporter names a take after the scene unless
+    it exports NLA strips, which also start at 0: the action goes out as a strip of its own, for this export only;
+    the rig's own tracks are muted meanwhile."""
+    data = armature.animation_data
+    action = data.action
+    muted = [track for track in data.nla_tracks if not track.mute]
+    for track in muted:
+        track.mute = True
+    track = data.nla_tracks.new()
+    try:
+        start = action.frame_range[0]
+        track.name = action.name
+        track.strips.new(action.name, int(round(start)), action).name = action.name
+        return bpy.ops.export_scene.fbx(filepath=path, use_selection=True, object_types={'ARMATURE', 'MESH'},
+                                        add_leaf_bones=False, bake_anim=True, bake_anim_use_all_actions=False,
+                                        bake_anim_use_nla_strips=True, bake_anim_force_startend_keying=True,
+                                        bake_anim_simplify_factor=0.0)
+    finally:
+        data.nla_tracks.remove(track)
+        for other in muted:
+            other.mute = False
+        data.action = action
+
+
 def export(context, armature, path, file_format, fps):
     """Export armature (and its skinned children) over the scene's frame range; the scene is set to `fps`
     first because every exporter takes frame timing from the scene."""
@@ -35,10 +61,7 @@ def export(context, armature, path, file_format, fps):
         result = bpy.ops.export_anim.bvh(filepath=path, frame_start=start, frame_end=end, rotate_mode='NATIVE',
                                          root_transform_only=False)
     elif file_format == "fbx":
-        result = bpy.ops.export_scene.fbx(filepath=path, use_selection=True, object_types={'ARMATURE', 'MESH'},
-                                          add_leaf_bones=False, bake_anim=True, bake_anim_use_all_actions=False,
-                                          bake_anim_use_nla_strips=False, bake_anim_force_startend_keying=True,
-                                          bake_anim_simplify_factor=0.0)
+        result = _export_fbx(armature, path)
     elif file_format == "glb":
         result = bpy.ops.export_scene.gltf(filepath=path, export_format='GLB', use_selection=True,
                                            export_animations=True, export_frame_range=True,

@@ -1,5 +1,6 @@
 """Text -> motion features through the native Generator, and features -> keyed action; no UI here, so the
 operators and the batch script call the same functions."""
+import math
 import os
 import threading
 from dataclasses import dataclass
@@ -14,6 +15,8 @@ from .native import ModdmError
 
 _generators = {}
 _generating = threading.Lock()  # one native Generator is not for concurrent use
+_loading = threading.Lock()  # a model loads once, whichever thread asks first
+_preloading = {}  # model_dir -> the thread that loads it
 
 
 def default_model_dir():
@@ -37,22 +40,52 @@ def resolve_model_dir(preferred=""):
 def generator(model_dir):
     """The native Generator for model_dir, loaded once and reused."""
     cls = native.require("Generator")
-    if model_dir not in _generators:
-        try:
-            _generators[model_dir] = cls(model_dir)
-        except (RuntimeError, ValueError) as error:
-            raise ModdmError(f"could not load the model in '{model_dir}': {error}") from None
+    with _loading:
+        if model_dir not in _generators:
+            try:
+                _generators[model_dir] = cls(model_dir)
+            except (RuntimeError, ValueError) as error:
+                raise ModdmError(f"could not load the model in '{model_dir}': {error}") from None
     return _generators[model_dir]
+
+
+def _load_quietly(model_dir):
+    try:
+        generator(model_dir)
+    except ModdmError:
+        pass  # reported by the generation that needs the model
+
+
+def preload(model_dir):
+    """Start loading the model on a thread (the load releases the GIL), so that checking a request against its
+    limits before a generation starts seldom has to wait."""
+    if model_dir in _generators or model_dir in _preloading:
+        return
+    _preloading[model_dir] = threading.Thread(target=_load_quietly, args=(model_dir,), daemon=True)
+    _preloading[model_dir].start()
+
+
+def preloading(model_dir):
+    """Whether preload(model_dir) is still loading."""
+    thread = _preloading.get(model_dir)
+    return thread is not None and thread.is_alive()
 
 
 def _float_or_none(value):
     return None if value is None else float(value)
 
 
+def _limits_of(model):
+    info = model.info
+    return dict(info["limits"], fps=int(info["fps"]), steps=int(info["steps"]),
+                max_words=int(info["config"]["text_encoder"]["max_words"]))
+
+
 def limits(model_dir):
-    """The model's duration limits (gen.info['limits']): min_seconds, max_seconds (whole timeline),
-    window_seconds (one sampling window), context_seconds, min_tokens, max_tokens, frames_per_token."""
-    return dict(generator(model_dir).info["limits"])
+    """The model's limits: gen.info['limits'] (min_seconds, max_seconds (whole timeline), window_seconds (one
+    sampling window), context_seconds, min_tokens, max_tokens, frames_per_token) with fps, steps (its diffusion
+    steps T) and max_words (what the text encoder reads of one caption)."""
+    return _limits_of(generator(model_dir))
 
 
 def sampling_defaults(model_dir):
@@ -62,6 +95,11 @@ def sampling_defaults(model_dir):
 
 # Durations are float properties: 9.8 s is stored as 9.800000190734863.
 _TOLERANCE = 1e-4
+
+
+def _tokens(seconds, limits):
+    """Tokens of a duration, rounded half away from zero like the model's tokens_for_seconds."""
+    return max(1, math.floor(seconds * limits["fps"] / limits["frames_per_token"] + 0.5))
 
 
 @dataclass
@@ -81,8 +119,11 @@ class Request:
 
     @property
     def label(self):
-        """A name for what is generated: the prompt, or the segments' captions joined by 'then'."""
-        return self.prompt if not self.segments else ", then ".join(c for c, _ in self.segments)
+        """A name for what is generated: the prompt ('unconditional' when empty), or the segments' captions joined
+        by 'then'."""
+        if self.segments:
+            return ", then ".join(c for c, _ in self.segments)
+        return (self.prompt or "").strip() or "unconditional"
 
     def validate(self, limits=None, context_seconds=0.0):
         """The request with a stripped prompt, or a ModdmError saying what is wrong. limits: the model's
@@ -100,23 +141,27 @@ class Request:
                 if not seconds > 0.0:
                     raise ModdmError(f"segment {i} ('{caption}') needs a positive duration (got {seconds} s)")
                 segments.append((caption, float(seconds)))
-        elif not prompt:
-            raise ModdmError("the prompt is empty: describe the motion, e.g. 'a person walks forward'")
         seconds = sum(s for _, s in segments) if segments else self.seconds
         if not (seconds > 0.0):
             raise ModdmError(f"the duration must be positive (got {seconds} s)")
-        if limits is not None:
-            shortest, longest = float(limits["min_seconds"]), float(limits["max_seconds"])
-            if seconds + context_seconds > longest + _TOLERANCE:
-                what = "with the motion around it " if context_seconds > 0.0 else ""
-                raise ModdmError(f"the duration {seconds + context_seconds:.1f} s {what}is longer than the "
-                                 f"model's {longest:g} s")
-            if context_seconds <= 0.0 and seconds < shortest - _TOLERANCE:
-                raise ModdmError(f"the duration {seconds:.2f} s is shorter than the model's {shortest:g} s")
         if self.variations < 1:
             raise ModdmError("ask for at least one variation")
         if self.steps is not None and self.steps < 1:
             raise ModdmError("use at least one diffusion step (or none given: all of the model's)")
+        if limits is not None:
+            longest = float(limits["max_seconds"])
+            if seconds + context_seconds > longest + _TOLERANCE:
+                what = "with the motion around it " if context_seconds > 0.0 else ""
+                raise ModdmError(f"the duration {seconds + context_seconds:.1f} s {what}is longer than the "
+                                 f"model's {longest:g} s")
+            # Counted in whole tokens as the model counts them; the message is the command line's.
+            tokens = sum(_tokens(s, limits) for _, s in segments) if segments else _tokens(seconds, limits)
+            if context_seconds <= 0.0 and tokens < limits["min_tokens"]:
+                raise ModdmError(f"the motion would be {tokens} tokens long, shorter than the {limits['min_tokens']} "
+                                 "this model generates at least; ask for a longer duration")
+            if self.steps is not None and self.steps > limits["steps"]:
+                raise ModdmError(f"sampling steps must be between 1 and the model's {limits['steps']} diffusion "
+                                 f"steps, got {self.steps}")
         if self.guidance is not None and self.guidance < 0.0:
             raise ModdmError("the guidance scale cannot be negative")
         if self.truncation is not None and not 0.0 < self.truncation <= 1.0:
@@ -134,7 +179,7 @@ def generate(request, model_dir, progress=None, before=None, after=None, plan=No
     with _generating:
         model = generator(model_dir)
         context = sum(len(f) for f in (before, after) if f is not None) / float(native.require("FPS"))
-        request = request.validate(dict(model.info["limits"]), context)
+        request = request.validate(_limits_of(model), context)
         kwargs = dict(segments=request.segments) if request.segments else dict(seconds=request.seconds)
         if before is not None:
             kwargs["before"] = np.ascontiguousarray(before, dtype=np.float32)
@@ -167,23 +212,59 @@ def clauses(model_dir, prompt, seconds):
 
 
 def loaded_limits(model_dir):
-    """The model's limits if it is loaded already, else None (for drawing)."""
+    """The model's limits (as limits()) if it is loaded already, else None (for drawing)."""
     model = _generators.get(model_dir)
-    return None if model is None else dict(model.info["limits"])
+    return None if model is None else _limits_of(model)
 
 
 def word_report(model_dir):
-    """How the last prompt's words outside the model's vocabulary were read, then what the model never or rarely saw
-    in training (the coverage report: "warning: 'cartwheel' never appears in this model's training captions; ...";
-    "" when all were known and common)."""
+    """How the last prompt's words outside the model's vocabulary were read, whether it was empty (unconditional),
+    the captions cut to what the text encoder reads, then what the model never or rarely saw in training (the coverage report: "warning: 'cartwheel'
+    never appears in this model's training captions; ..."); "" when all were known, common and read whole."""
     model = generator(model_dir)
     mappings = getattr(model, "last_word_mappings", [])
     words = [f"'{m['word']}' as '{m['mapped_to']}'" if m["mapped_to"] not in ("", "<unk>") else f"'{m['word']}' unknown"
              for m in mappings]
     parts = [f"words read: {', '.join(words)}"] if words else []
+    segments = (model.last_plan or {}).get("segments", [])
+    if any(not segment["prompt"].strip() for segment in segments):
+        parts.append("warning: the prompt is empty, so the motion is unconditional (whatever the model makes without "
+                     "text); describe the motion to guide it")
+    parts += _cut_captions(model)
     for clause in getattr(model, "last_coverage", []):
         parts += [f"{w['severity']}: {w['message']}" for w in clause["words"] if w["message"]]
     return "; ".join(parts)
+
+
+def _cut_captions(model):
+    """A warning for each caption of the last generation longer than the text encoder reads (it reads the first
+    max_words words and drops the rest)."""
+    limit = _limits_of(model)["max_words"]
+    plan = model.last_plan or {}
+    out = []
+    for segment in plan.get("segments", []):
+        ids = model.encode_prompt(segment["prompt"])
+        if len(ids) <= limit:
+            continue
+        words = _words_read(model, segment["prompt"], ids)
+        out.append(f"warning: '{' '.join(words[:6])} ...' has {len(ids)} words and the text encoder reads {limit}, "
+                   f"so '{' '.join(words[limit:])}' is ignored; shorten it or split it into clauses (then, ;)")
+    return out
+
+
+def _words_read(model, caption, ids):
+    """The caption's words one per id, as written: the vocabulary's word, or for the words it lacks (listed in
+    order by word_mappings) the word the user wrote."""
+    vocabulary = model.vocabulary
+    words = [vocabulary[i] for i in ids]
+    at = 0
+    for mapping in model.word_mappings(caption):
+        read = mapping["mapped_to"] or "<unk>"
+        at = next((k for k in range(at, len(words)) if words[k] == read), len(words))
+        if at < len(words):
+            words[at] = mapping["word"]
+            at += 1
+    return words
 
 
 def report_level(report):
@@ -192,7 +273,7 @@ def report_level(report):
 
 
 def action_name(prompt, index=0, count=1):
-    name = " ".join(prompt.split())[:56]
+    name = " ".join(prompt.split())[:56] or "unconditional"
     return name if count == 1 else f"{name} #{index + 1}"
 
 

@@ -1,10 +1,10 @@
 """Thin operators: gather settings, call generation/armature functions, report."""
-import threading
 import time
 
 import bpy
+from mathutils import Vector
 
-from . import editing, generation, keying, native, preferences, readback
+from . import editing, generation, job, keying, native, preferences, properties, readback
 from .armature import create_reference_armature
 from .native import ModdmError
 from .retarget import RigBinding
@@ -48,30 +48,10 @@ def _assign_first(binding, actions):
     return actions
 
 
-class GenerationJob:
-    """Runs `work(progress)` (native generation) on a worker thread; touches no bpy data."""
-
-    def __init__(self, work, total_steps):
-        self.work = work
-        self.done_steps, self.total_steps = 0, total_steps
-        self.cancelled = False
-        self.result, self.error = None, None
-        self.thread = threading.Thread(target=self._run, daemon=True)
-
-    def _progress(self, done, total):
-        self.done_steps, self.total_steps = done, total
-        return not self.cancelled
-
-    def _run(self):
-        try:
-            self.result = self.work(self._progress)
-        except ModdmError as error:
-            self.error = str(error)
-
-
 class _BackgroundGeneration:
     """What the generating operators share: run synchronously from scripts and in background mode (progress
-    printed), or as a modal job with progress in the status bar and the panel, Esc to cancel, one undo step.
+    printed), or as a modal job (job.py) with progress in the status bar and the panel, Esc or undo to cancel,
+    one undo step.
     Subclasses give _prepare(context) -> (work(progress) -> result, total steps, state) with every bpy read done
     there, and _apply(context, result, state) -> report text, which keys the result."""
     bl_options = {'REGISTER', 'UNDO'}
@@ -86,6 +66,7 @@ class _BackgroundGeneration:
         """Synchronous (scripts, background mode): progress printed to the console."""
         started = time.perf_counter()
         try:
+            job.refuse_while_running()
             work, _, state = self._prepare(context)
 
             def progress(done, total):
@@ -101,18 +82,13 @@ class _BackgroundGeneration:
     def invoke(self, context, _event):
         if bpy.app.background or context.window is None:
             return self.execute(context)
-        self._settings = context.scene.moddm
-        if self._settings.running:
-            self.report({'WARNING'}, "a generation is already running")
-            return {'CANCELLED'}
         try:
-            work, total, self._state = self._prepare(context)
+            job.refuse_while_running()
+            work, total, self._state = self._prepare(context)  # every limit checked before the job starts
+            self._job = job.start(work, total)
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
-        self._job = GenerationJob(work, total)
-        self._settings.running, self._settings.progress, self._settings.status = True, 0.0, "loading model"
-        self._job.thread.start()
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.1, window=context.window)
         wm.progress_begin(0, 100)
@@ -120,39 +96,40 @@ class _BackgroundGeneration:
         return {'RUNNING_MODAL'}
 
     def _finish(self, context):
+        job.finish(self._job)
         wm = context.window_manager
         wm.event_timer_remove(self._timer)
         wm.progress_end()
         context.workspace.status_text_set(None)
-        self._settings.running = False
-        self._settings.status = ""
         for area in context.screen.areas:
             area.tag_redraw()
 
+    def cancel(self, context):
+        """The modal handler is removed without finishing (a file loaded, the window closed)."""
+        self._job.cancel("the generation's window went away")
+        self._finish(context)
+
     def modal(self, context, event):
-        job = self._job
-        if event.type == 'ESC' and not job.cancelled:
-            job.cancelled = True
-            self._settings.status = "cancelling"
+        running = self._job
+        if event.type == 'ESC' and event.value == 'PRESS':
+            running.cancel("Esc")
         if event.type != 'TIMER':
             return {'PASS_THROUGH'}
-        fraction = job.done_steps / max(job.total_steps, 1)
-        self._settings.progress = fraction
-        if job.done_steps:
-            self._settings.status = f"step {job.done_steps}/{job.total_steps}"
-        context.window_manager.progress_update(int(fraction * 100))
-        context.workspace.status_text_set(f"moddm: {self._settings.status} ({fraction:.0%}), Esc cancels")
+        context.window_manager.progress_update(int(running.fraction * 100))
+        context.workspace.status_text_set(f"moddm: {running.status()}; Esc cancels")
         for area in context.screen.areas:
             if area.type == 'VIEW_3D':
                 area.tag_redraw()
-        if job.thread.is_alive():
+        outcome = running.outcome()
+        if outcome is None:
             return {'RUNNING_MODAL'}
         self._finish(context)
-        if job.error is not None:
-            self.report({'WARNING'} if job.cancelled else {'ERROR'}, job.error)
+        kind, value = outcome
+        if kind != 'done':
+            self.report({'WARNING'} if kind == 'cancelled' else {'ERROR'}, value)
             return {'CANCELLED'}
         try:
-            report = self._apply(context, job.result, self._state)
+            report = self._apply(context, value, self._state)
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
@@ -160,13 +137,11 @@ class _BackgroundGeneration:
         return {'FINISHED'}
 
 
-# Limits are checked here only once the model is loaded (loading it would block the interface); the worker's
-# generation.generate checks them in any case.
-
-
 def _model_dir(context):
+    """The model, loaded (waiting for the panel's preload if it is under way), with its limits on the fields."""
     model_dir = generation.resolve_model_dir(preferences.model_dir(context))
     native.require("Generator")
+    properties.use_model_limits(generation.limits(model_dir))
     return model_dir
 
 
@@ -180,7 +155,7 @@ class MODDM_OT_generate(_BackgroundGeneration, bpy.types.Operator):
         _request(settings)  # the prompt and values checked before the model loads
         binding = _target(context, settings)
         model_dir = _model_dir(context)
-        request = _request(settings, generation.loaded_limits(model_dir))
+        request = _request(settings, generation.limits(model_dir))
         return (lambda progress: generation.generate(request, model_dir, progress)), request.steps or 1, \
             (request, model_dir)
 
@@ -210,7 +185,7 @@ class _EditOperator(_BackgroundGeneration):
         binding = _target(context, settings)
         edit = self._edit(context, settings, binding, request.total_seconds)
         model_dir = _model_dir(context)
-        request = _request(settings, generation.loaded_limits(model_dir), edit.context_seconds, edit.seconds)
+        request = _request(settings, generation.limits(model_dir), edit.context_seconds, edit.seconds)
         state = (request, model_dir, edit, binding.object.name)
         return (lambda progress: editing.run(edit, request, model_dir, progress)), request.steps or 1, state
 
@@ -360,14 +335,57 @@ class MODDM_OT_create_reference_armature(bpy.types.Operator):
         if context.mode != 'OBJECT':
             self.report({'ERROR'}, "switch to Object Mode first")
             return {'CANCELLED'}
+        others = [o for o in context.view_layer.objects if o.visible_get()]
         try:
             obj = create_reference_armature(context, mannequin=self.mannequin)
         except ModdmError as error:
             self.report({'ERROR'}, str(error))
             return {'CANCELLED'}
+        context.view_layer.update()  # the new objects' bounding boxes
+        _place_clear_of(obj, others)
+        for other in context.view_layer.objects.selected:
+            other.select_set(False)
+        obj.select_set(True)
+        context.view_layer.objects.active = obj
         context.scene.moddm.target = obj
+        if context.area is not None and context.area.type == 'VIEW_3D':
+            with context.temp_override(area=context.area, region=_window_region(context.area)):
+                bpy.ops.view3d.view_selected()
         self.report({'INFO'}, f"created '{obj.name}'")
         return {'FINISHED'}
+
+
+_NO_VOLUME = {'CAMERA', 'LIGHT', 'EMPTY', 'SPEAKER', 'LIGHT_PROBE'}
+
+
+def _world_box(objects):
+    """(min, max) corners of the objects' world-space bounding boxes together."""
+    corners = [obj.matrix_world @ Vector(corner) for obj in objects for corner in obj.bound_box]
+    return (Vector([min(c[i] for c in corners) for i in range(3)]),
+            Vector([max(c[i] for c in corners) for i in range(3)]))
+
+
+def _overlap(a, b):
+    return all(a[0][i] < b[1][i] and b[0][i] < a[1][i] for i in range(3))
+
+
+def _place_clear_of(obj, others, gap=0.5):
+    """Move the new rig (and its mannequin) along +X past every visible object it would stand inside: it stays on
+    the floor, and what the user had is left where it was."""
+    boxes = [_world_box([other]) for other in others if other.type not in _NO_VOLUME]
+    own = _world_box([obj] + list(obj.children))
+    shift = 0.0
+    while True:
+        moved = (own[0] + Vector((shift, 0.0, 0.0)), own[1] + Vector((shift, 0.0, 0.0)))
+        blocking = [box for box in boxes if _overlap(moved, box)]
+        if not blocking:
+            break
+        shift = max(box[1].x for box in blocking) - own[0].x + gap
+    obj.location.x += shift
+
+
+def _window_region(area):
+    return next(region for region in area.regions if region.type == 'WINDOW')
 
 
 classes = (MODDM_OT_generate, MODDM_OT_continue_action, MODDM_OT_fill_gap, MODDM_OT_regenerate_range,

@@ -1,7 +1,7 @@
 """The moddm tab in the 3D view's sidebar: generation, the segment list, and editing the motion on the rig."""
 import bpy
 
-from . import generation, preferences, readback
+from . import generation, job, preferences, properties, readback
 
 
 def _model_dir(context):
@@ -15,12 +15,36 @@ def _segments_on(settings):
     return settings.use_segments and len(settings.segments) > 0
 
 
+def _follow_model(model_dir):
+    """Load the model in the background once the tab is shown; when it is loaded, the fields take its limits
+    (on the main thread, from a timer)."""
+    if generation.loaded_limits(model_dir) is not None or model_dir in _followed:
+        return
+    _followed.add(model_dir)
+    generation.preload(model_dir)
+
+    def when_loaded():
+        limits = generation.loaded_limits(model_dir)
+        if limits is None:
+            return 0.25 if generation.preloading(model_dir) else None
+        properties.use_model_limits(limits)
+        for window in bpy.context.window_manager.windows:
+            for area in window.screen.areas:
+                area.tag_redraw()
+        return None
+    bpy.app.timers.register(when_loaded, first_interval=0.25)
+
+
+_followed = set()
+
+
 def _draw_progress(layout, settings):
+    running = job.current()
     if hasattr(layout, "progress"):  # Blender 4.0+
-        layout.progress(factor=settings.progress, text=settings.status)
-    else:
-        layout.prop(settings, "progress", text=settings.status or "Generating")
-    layout.label(text="Esc cancels")
+        layout.progress(factor=running.fraction, text=running.status())
+    else:  # the bar shows the percentage itself
+        layout.prop(settings, "progress", text=running.status(percent=False), slider=True)
+    layout.label(text="Esc or undo cancels")
 
 
 class MODDM_PT_generate(bpy.types.Panel):
@@ -35,6 +59,8 @@ class MODDM_PT_generate(bpy.types.Panel):
         layout = self.layout
         segments = _segments_on(settings)
         model_dir = _model_dir(context)
+        if model_dir is not None:
+            _follow_model(model_dir)
         column = layout.column(align=True)
         column.enabled = not segments
         column.prop(settings, "prompt", text="")
@@ -62,8 +88,11 @@ class MODDM_PT_generate(bpy.types.Panel):
             column.prop(settings, "guidance")
         column.prop(settings, "steps")
         column.prop(settings, "seed")
-        layout.prop(settings, "target")
-        layout.prop(settings, "rig_preset")
+        rig = layout.column()  # labels in their own column, so they fit a narrow sidebar
+        rig.use_property_split = True
+        rig.use_property_decorate = False
+        rig.prop(settings, "target")
+        rig.prop(settings, "rig_preset")
         layout.prop(settings, "foot_contacts")
         layout.prop(settings, "match_scene_fps")
         if settings.running:

@@ -3,11 +3,36 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
 
+from . import job
 from .retarget import PRESETS
 
 
 def _is_armature(_self, obj):
     return obj.type == 'ARMATURE'
+
+
+def _duration(limits=None):
+    """The Duration field; with the model's limits (generation.limits) it runs from one token to the longest
+    timeline and drags no shorter than the shortest motion (typing less stays possible: the new part of an edit
+    may be shorter, the motion around it counts)."""
+    bounds = dict(min=0.0) if limits is None else dict(min=limits["frames_per_token"] / limits["fps"],
+                                                       soft_min=limits["min_seconds"], max=limits["max_seconds"])
+    return FloatProperty(name="Duration", description="Length of the motion", default=4.0, unit='TIME_ABSOLUTE',
+                         **bounds)
+
+
+def _steps(limits=None):
+    bounds = {} if limits is None else dict(max=limits["steps"])
+    return IntProperty(name="Steps", default=0, min=0, **bounds,
+                       description="Diffusion steps; 0 takes all of the model's (fewer jump with a stride: faster)")
+
+
+def use_model_limits(limits):
+    """Give the Duration and Steps fields the loaded model's range (main thread only: this redefines them; the
+    values stored in the Scene are kept)."""
+    if MODDM_PG_settings.is_registered:
+        MODDM_PG_settings.seconds = _duration(limits)
+        MODDM_PG_settings.steps = _steps(limits)
 
 
 class MODDM_PG_segment(bpy.types.PropertyGroup):
@@ -19,16 +44,14 @@ class MODDM_PG_segment(bpy.types.PropertyGroup):
 
 class MODDM_PG_settings(bpy.types.PropertyGroup):
     prompt: StringProperty(name="Prompt", description="What the character does", default="a person walks forward")
-    seconds: FloatProperty(name="Duration", description="Length of the motion", default=4.0, min=0.0,
-                           unit='TIME_ABSOLUTE')  # the model's limits are checked on use (gen.info)
+    seconds: _duration()
     variations: IntProperty(name="Variations", description="Motions to generate (one action each)",
                             default=1, min=1, max=16)
     model_guidance: BoolProperty(name="Model's guidance", default=True,
                                  description="Use the guidance scale the model was tuned with")
     guidance: FloatProperty(name="Guidance", description="Classifier-free guidance scale (1 = none)", default=4.0,
                             min=0.0, soft_max=10.0)
-    steps: IntProperty(name="Steps", default=0, min=0,
-                       description="Diffusion steps; 0 takes all of the model's (fewer jump with a stride: faster)")
+    steps: _steps()
     seed: IntProperty(name="Seed", description="Random seed", default=0, min=0)
     target: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
                             description="Rig to key; empty: the active object")
@@ -50,9 +73,11 @@ class MODDM_PG_settings(bpy.types.PropertyGroup):
     gap_to: PointerProperty(name="To", type=bpy.types.Action, description="The action after the gap")
     range_start: IntProperty(name="From", default=1, description="First frame (scene frames) of the range")
     range_end: IntProperty(name="To", default=40, description="Last frame (scene frames) of the range")
-    running: BoolProperty(default=False, options={'SKIP_SAVE'})
-    progress: FloatProperty(default=0.0, min=0.0, max=1.0, subtype='FACTOR', options={'SKIP_SAVE'})
-    status: StringProperty(default="", options={'SKIP_SAVE'})
+    # The background job's state (job.py), read-only here: undo restores Scene data, not these.
+    running: BoolProperty(name="Running", get=lambda _self: job.current() is not None)
+    progress: FloatProperty(name="Progress", subtype='PERCENTAGE', min=0.0, max=100.0, precision=0,
+                            get=lambda _self: 100.0 * job.current().fraction if job.current() else 0.0)
+    status: StringProperty(name="Status", get=lambda _self: job.current().status() if job.current() else "")
 
 
 classes = (MODDM_PG_segment, MODDM_PG_settings)

@@ -85,6 +85,9 @@ int run(const std::vector<std::string>& all_args) {
   moddm::GenerationRequest req;
   if (has_segments) req.segments = parse_segments(args.get("segments", ""));
   else req.prompt = args.positional()[0];
+  if (!has_segments && req.prompt.find_first_not_of(" \t\r\n") == std::string::npos)
+    std::fprintf(stderr, "warning: the prompt is empty, so the motion is unconditional (whatever the model makes "
+                         "without text); describe the motion to guide it\n");
   req.seconds = args.get_double("seconds", req.seconds);
   req.count = args.get_int("count", 1);
   req.context_seconds = args.get_double("context", req.context_seconds);
