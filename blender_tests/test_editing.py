@@ -263,7 +263,7 @@ def test_panel_draws():
     # Sidebar width (about 32 characters at the default size) for the texts that are not names.
     fixed = [t for t in labels if t and not t[0].isdigit()]
     assert max(len(t) for t in fixed) <= 28, fixed
-    settings.seconds = 700.0
+    settings["seconds"] = 700.0  # as a file saved with another model may hold it (the field stops at the maximum)
     labels.clear()
     panel.MODDM_PT_generate.draw(SimpleNamespace(layout=Layout(labels)), bpy.context)
     assert "Model: 2-600 s" in labels, labels
