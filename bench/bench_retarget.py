@@ -1,5 +1,6 @@
 """Time to retarget a 196-frame motion onto a 65-bone Mixamo-style rig (0.01 scale, 90 degree X rotation, fingers
-and twist bones): binding the rig, solving with the foot cleanup's floor settling, and writing the F-curves.
+and twist bones): binding the rig, the native rig-pose stage with the foot cleanup (feet held, floor settling), and
+writing the F-curves.
 Target: under 200 ms. Run: blender -b --factory-startup -P bench/bench_retarget.py"""
 import os
 import sys
@@ -11,7 +12,7 @@ from mathutils import Vector
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "addon"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from timing import best_of  # noqa: E402
-from moddm import contacts, keying, native  # noqa: E402
+from moddm import keying, native  # noqa: E402
 from moddm.armature import rest_heads  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
 
@@ -22,7 +23,6 @@ features = np.load(fixture)
 skeleton = native.Skeleton()
 joints = native.features_to_joints(features)
 contact = features[:, native.feature_slice("foot_contact")].astype(np.float64)
-joints = contacts.pin_feet(joints, contact, skeleton)
 joints = keying.resample(joints, len(joints) - 1, FRAMES - 1)  # stretch the clip to 196 frames
 contact = keying.resample(contact[:, :, None], len(contact) - 1, FRAMES - 1)[:, :, 0]
 
@@ -83,11 +83,11 @@ obj = rig()
 scene = bpy.context.scene
 bind_s = best_of(5, lambda: RigBinding(obj, 'AUTO'))
 binding = RigBinding(obj, 'AUTO')
-solve_s = best_of(5, lambda: keying.solve(binding, joints, contact, True))
+solve_s = best_of(5, lambda: keying.solve(binding, joints, contact, True, True))
 key_s = best_of(5, lambda: keying.key_joints(scene, binding, joints, "bench", skeleton.fps, contacts=contact,
-                                             feet_on_floor=True))
+                                             feet_on_floor=True, pin_feet=True))
 total = bind_s + key_s
 print(f"retarget {FRAMES} frames onto a {len(obj.data.bones)}-bone rig ({len(binding.mapping)} mapped, preset "
-      f"{binding.preset}): bind {bind_s * 1000:.1f} ms, solve with floor settling {solve_s * 1000:.1f} ms, "
+      f"{binding.preset}): bind {bind_s * 1000:.1f} ms, rig-pose stage with the foot cleanup {solve_s * 1000:.1f} ms, "
       f"solve + F-curves {key_s * 1000:.1f} ms, total {total * 1000:.1f} ms (target < 200 ms)")
 sys.exit(0 if total < 0.2 else 1)

@@ -8,7 +8,7 @@ import numpy as np  # noqa: E402
 from harness import (MODEL_DIR, Suite, fixture_features, have_generator, mixamo_rig, native,  # noqa: E402
                      world_heads)
 
-from moddm import contacts, generation  # noqa: E402
+from moddm import generation  # noqa: E402
 from moddm.armature import create_reference_armature, rest_heads  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
 
@@ -97,7 +97,8 @@ def test_foot_contacts_pin_planted_feet():
     features = fixture_features()
     raw = native.features_to_joints(features)
     contact = features[:, native.feature_slice("foot_contact")] > 0.5
-    pinned = contacts.pin_feet(raw, features[:, native.feature_slice("foot_contact")], skeleton)
+    pinned = native.pin_feet(raw, features[:, native.feature_slice("foot_contact")])
+    max_hold, max_turn = native.require("FOOT_MAX_HOLD"), native.require("FOOT_MAX_TURN")
     names = skeleton.joint_names
     for side, channels in (("left", (0, 1)), ("right", (2, 3))):
         hip, knee, ankle, foot = (names.index(f"{side}_{p}") for p in ("hip", "knee", "ankle", "foot"))
@@ -114,7 +115,7 @@ def test_foot_contacts_pin_planted_feet():
             assert after.mean() < 0.6 * before.mean()
             assert (after < 1e-3).mean() > 0.5
             stray = np.linalg.norm((pinned[:, joint] - raw[:, joint])[:, [0, 2]], axis=1)
-            assert stray.max() < contacts.MAX_HOLD * (1.0 + contacts.MAX_TURN) + 0.02, stray.max()
+            assert stray.max() < max_hold * (1.0 + max_turn) + 0.02, stray.max()
         for a, b in ((hip, knee), (knee, ankle), (ankle, foot)):
             lengths = np.linalg.norm(pinned[:, a] - pinned[:, b], axis=-1)
             original = np.linalg.norm(raw[:, a] - raw[:, b], axis=-1)

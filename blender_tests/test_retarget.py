@@ -5,6 +5,7 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import addon_utils  # noqa: E402
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 from harness import MODEL_DIR, Suite, have_generator, native  # noqa: E402
@@ -140,12 +141,22 @@ def build_rig(name, table, prefix="", size=1.0, units=1.0, scale=1.0, rotation=(
     return obj
 
 
+def rigify_metarig():
+    """Blender's own human metarig (Rigify's bundled add-on), as a user adds it."""
+    addon_utils.enable("rigify", default_set=True)
+    assert bpy.ops.object.armature_human_metarig_add() == {'FINISHED'}
+    obj = bpy.context.view_layer.objects.active
+    obj["units"] = 1.0
+    return obj
+
+
 RIGS = {
     "mixamo": lambda: build_rig("mixamo", MIXAMO, prefix="mixamorig:", size=1.05, scale=0.01, units=1.0,
                                 rotation=(np.pi / 2, 0.0, 0.0)),
     "unreal": lambda: build_rig("unreal", UNREAL, size=0.95, units=100.0),
     "metarig": lambda: build_rig("metarig", METARIG, size=0.9, a_pose=True, location=(0.4, 0.3, 0.0)),
     "game": lambda: build_rig("game", GAME, size=1.3, location=(0.0, 0.0, 0.25)),
+    "rigify metarig": rigify_metarig,
 }
 
 _features = {}
@@ -303,6 +314,23 @@ def test_shape_maps_known_rigs_too():
         bpy.data.objects.remove(obj)
 
 
+def test_rigify_metarig_and_generated_rig():
+    """Rigify's human metarig takes the motion like the other rigs; the rig Rigify generates from it, whose DEF- bones
+    follow its controls through constraints, is refused with a message saying why, not keyed to no effect."""
+    check(measure("rigify metarig", False), False)
+    metarig = bpy.context.view_layer.objects.active
+    assert bpy.ops.pose.rigify_generate() == {'FINISHED'}
+    generated = next(o for o in bpy.data.objects if o.type == 'ARMATURE' and o is not metarig and "DEF-spine" in o.data.bones)
+    try:
+        RigBinding(generated, 'AUTO')
+    except generation.ModdmError as error:
+        message = str(error)
+    else:
+        raise AssertionError("a generated Rigify rig's constrained DEF- bones were accepted")
+    print(f"  {message}")
+    assert "follow other bones through constraints" in message and "DEF-" in message and "metarig" in message
+
+
 def test_unmappable_rig_message():
     """A rig with no legs gets a message naming what is missing and how to fix it in the panel."""
     data = bpy.data.armatures.new("snake")
@@ -332,7 +360,7 @@ suite = Suite("test_retarget")
 suite.run(test_unmappable_rig_message)
 suite.run(test_shape_maps_known_rigs_too)
 for test in (test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs,
-             test_game_rig_mapped_by_shape):
+             test_game_rig_mapped_by_shape, test_rigify_metarig_and_generated_rig):
     if have_generator():
         suite.run(test)
     else:

@@ -7,7 +7,6 @@ from typing import Optional
 import numpy as np
 
 from . import generation, native
-from .contacts import pin_feet
 from .native import ModdmError
 
 
@@ -81,7 +80,7 @@ def splice(edit, features, plan, skeleton, foot_contacts=True):
     if foot_contacts:  # only the new frames are cleaned up: the kept ones stay as they were
         contacts = np.zeros((len(spliced), 4), dtype=np.float32)
         contacts[begin:end] = np.asarray(features)[begin:end, native.feature_slice("foot_contact")]
-        spliced = pin_feet(spliced, contacts, skeleton)
+        spliced = native.pin_feet(spliced, contacts)
     if edit.new_frames is not None and edit.new_frames != end - begin:
         lo, hi = begin - (1 if bf else 0), end + (1 if af else 0)
         middle = _retime(spliced[lo:hi], edit.new_frames + (hi - lo) - (end - begin))

@@ -9,7 +9,6 @@ from typing import List, Optional, Tuple
 import numpy as np
 
 from . import native
-from .contacts import pin_feet
 from .keying import key_joints
 from .native import ModdmError
 
@@ -282,13 +281,14 @@ def decode(features, skeleton, foot_contacts=True):
     (L_ankle, L_foot, R_ankle, R_foot) say so."""
     joints = native.features_to_joints(features)
     if foot_contacts:
-        joints = pin_feet(joints, np.asarray(features)[:, native.feature_slice("foot_contact")], skeleton)
+        joints = native.pin_feet(joints, np.asarray(features)[:, native.feature_slice("foot_contact")])
     return joints
 
 
 def apply_features(scene, binding, features, name, foot_contacts=True, match_scene_fps=True):
-    """Key one motion (frames, 263) onto the bound armature as a new action named `name`."""
-    joints = decode(features, binding.skeleton, foot_contacts)
+    """Key one motion (frames, 263) onto the bound armature as a new action named `name`; foot_contacts: the
+    foot cleanup (planted feet held, the pelvis height settled onto the rig's floor)."""
+    joints = decode(features, binding.skeleton, False)
     contacts = np.asarray(features)[:, native.feature_slice("foot_contact")]
     return key_joints(scene, binding, joints, name, binding.skeleton.fps, match_scene_fps=match_scene_fps,
-                      contacts=contacts, feet_on_floor=foot_contacts)
+                      contacts=contacts, feet_on_floor=foot_contacts, pin_feet=foot_contacts)

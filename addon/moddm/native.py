@@ -68,6 +68,16 @@ def feature_slice(name):
     return slice(int(begin), int(end))
 
 
+def pin_feet(joints, contacts):
+    """The native foot cleanup: joints (T, 22, 3) with planted feet held where they landed (contacts (T, 4)
+    L_ankle, L_foot, R_ankle, R_foot), knees re-solved by two-bone IK."""
+    try:
+        return np.asarray(require("pin_feet")(np.ascontiguousarray(joints, dtype=np.float64),
+                                              np.ascontiguousarray(contacts, dtype=np.float64)))
+    except (RuntimeError, ValueError) as error:
+        raise ModdmError(f"foot cleanup failed: {error}") from None
+
+
 def features_to_joints(features):
     features = np.ascontiguousarray(features, dtype=np.float32)
     dim = int(require("FEATURE_DIM"))

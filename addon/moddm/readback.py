@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import keying
-from .native import ModdmError, to_h3d
+from .native import H3D_TO_BLENDER, ModdmError, to_h3d
 
 
 @dataclass
@@ -72,7 +72,7 @@ def _pose_joints(obj, binding, order):
         else:
             p = skeleton.parents[j]
             offset = binding.rest[j] - binding.rest[p]  # reference axes, reference bone length
-            offset_world = keying.H3D_TO_BLENDER @ offset * binding.scale
+            offset_world = H3D_TO_BLENDER @ offset * binding.scale
             turns[j] = turns[p]
             out[j] = out[p] + turns[p] @ offset_world
     return out

@@ -1,12 +1,11 @@
-"""Which bone of an armature plays each skeleton joint, and the constant maths that turns the native solver's
-parent-relative rotations (reference axes, rest = identity) into that armature's pose-bone rotations."""
+"""Which bone of an armature plays each skeleton joint, and the armature described to the native rig-pose stage
+(rest heads and frames, mapped ancestors, feet), which turns motion into that armature's pose-bone keys."""
 import json
 import os
 
 import numpy as np
-from mathutils import Matrix
 
-from .native import H3D_TO_BLENDER, ModdmError, Skeleton
+from .native import H3D_TO_BLENDER, ModdmError, Skeleton, require
 
 PRESETS = (
     ('AUTO', "Auto (by name)", "Pick the preset whose bone names match the most joints"),
@@ -174,13 +173,18 @@ def find_mapping(bone_names, preset, skeleton, bones=None, world=None):
     return mapping, preset, unmapped
 
 
-def _rotation(matrix3):
-    return np.array(Matrix(matrix3.tolist()).to_quaternion())
+# Constraints that set a bone's rotation or place from other bones, overriding its own keys.
+_DRIVING = {'COPY_TRANSFORMS', 'COPY_ROTATION', 'CHILD_OF', 'DAMPED_TRACK', 'TRACK_TO', 'LOCKED_TRACK', 'STRETCH_TO',
+            'IK', 'ARMATURE', 'TRANSFORM'}
+
+
+def _driving_constraints(pose_bone):
+    return [c for c in pose_bone.constraints if c.type in _DRIVING and not c.mute and c.influence > 0.0]
 
 
 class RigBinding:
-    """An armature bound to the skeleton: its mapped bones, its rest pose in reference axes (for the solver's
-    custom-rest solve) and, per mapped bone, the rest-frame conjugation into Blender bone space."""
+    """An armature bound to the skeleton: its mapped bones, described to the native rig-pose stage (self.rig) by
+    their rest heads and frames, mapped ancestors and feet."""
 
     def __init__(self, obj, preset='AUTO'):
         if obj is None or obj.type != 'ARMATURE':
@@ -198,102 +202,47 @@ class RigBinding:
                     f"matches only {len(self.mapping)} of {skeleton.count} joints with preset {self.preset}")
             raise ModdmError(f"armature '{obj.name}' {what}" + (f" ({why})" if why else "") +
                              f"; missing: {', '.join(self.unmapped)}. {fix}")
-        self.world_inverse = np.linalg.inv(world)
-        world_rotation = np.array(obj.matrix_world.to_3x3().normalized())
+        driven = [name for name in self.mapping.values() if _driving_constraints(obj.pose.bones[name])]
+        if driven:
+            raise ModdmError(
+                f"armature '{obj.name}': bones {', '.join(driven[:4])}{' ...' if len(driven) > 4 else ''} follow other "
+                "bones through constraints (as a generated Rigify rig's DEF- bones follow its controls), so keys on "
+                "them would have no effect. Generate onto a rig whose mapped bones are free: the metarig, or a copy "
+                "with those constraints removed")
         bones = {j: obj.data.bones[name] for j, name in self.mapping.items()}
         joint_of = {name: j for j, name in self.mapping.items()}
-
-        # Rest pose in reference axes (metres, world scale); unmapped joints follow the reference offsets.
-        heads_world = {j: (world @ np.append(np.array(b.head_local), 1.0))[:3] for j, b in bones.items()}
-        rest = np.zeros((skeleton.count, 3))
-        ref = skeleton.rest_positions
-        ratios = [np.linalg.norm(heads_world[j] - heads_world[p]) / np.linalg.norm(ref[j] - ref[p])
-                  for j, p in enumerate(skeleton.parents) if p >= 0 and j in bones and p in bones]
-        self.scale = float(np.median(ratios)) if ratios else 1.0
-        # Root motion follows the legs: the rig's hip -> knee -> ankle length against the reference's.
-        names = skeleton.joint_names
-        legs = [[names.index(f"{side}_{part}") for part in ("hip", "knee", "ankle")] for side in ("left", "right")]
-        legs = [leg for leg in legs if all(j in bones for j in leg)]
-        if legs:
-            rig_leg = np.mean([sum(np.linalg.norm(heads_world[b] - heads_world[a]) for a, b in zip(leg, leg[1:]))
-                               for leg in legs])
-            ref_leg = np.mean([sum(np.linalg.norm(ref[b] - ref[a]) for a, b in zip(leg, leg[1:])) for leg in legs])
-            self.scale = float(rig_leg / ref_leg)
-        if abs(self.scale - 1.0) < 1e-4:
-            self.scale = 1.0
-        for j, p in enumerate(skeleton.parents):
-            if j in bones:
-                rest[j] = H3D_TO_BLENDER.T @ heads_world[j]
-            else:
-                rest[j] = (rest[p] if p >= 0 else 0.0) + (ref[j] - (ref[p] if p >= 0 else 0.0)) * self.scale
-        # The solve needs only the rig's bone directions: give it those with the motion's (reference) bone
-        # lengths, since the native custom-rest solve loses bone directions when rest lengths differ.
-        self.rest = np.zeros_like(rest)
-        for j, p in enumerate(skeleton.parents):
-            if p >= 0:
-                direction = rest[j] - rest[p]
-                if np.linalg.norm(direction) < 1e-6:
-                    raise ModdmError(f"bones for '{skeleton.joint_names[p]}' and '{skeleton.joint_names[j]}' start at "
-                                     f"the same point in armature '{obj.name}'; check the bone mapping")
-                self.rest[j] = self.rest[p] + direction / np.linalg.norm(direction) * np.linalg.norm(ref[j] - ref[p])
-        self.rest += rest[0]
-
-        # Bone j carries the world rotation G_j of the solver's bone leaving joint j. Its pose rotation is
-        # B = m^-1 (G_a^-1 G_j) m, m = rotation (reference axes -> world -> bone rest), a = the nearest
-        # mapped ancestor in the rig (bones between them stay at rest).
-        self.to_armature = world_rotation.T @ H3D_TO_BLENDER  # reference axes -> armature axes
-        self.carried, self.conjugation, self.ancestor = {}, {}, {}
-        self.rest_head, self.rest_rotation, self.connected = {}, {}, {}
+        # Each mapped bone hangs from its nearest mapped ancestor (bones between them stay at rest).
+        described = []
         for j, bone in bones.items():
-            bone_rest = np.array(bone.matrix_local.to_3x3().normalized())
-            self.carried[j] = skeleton.carried_bone(j)
-            self.conjugation[j] = _rotation(self.to_armature.T @ bone_rest)
-            self.rest_head[j], self.rest_rotation[j] = np.array(bone.head_local), bone_rest
-            self.connected[j] = bone.use_connect
             parent = bone.parent
             while parent is not None and parent.name not in joint_of:
                 parent = parent.parent
-            self.ancestor[j] = joint_of[parent.name] if parent is not None else None
-        if self.connected[0]:
-            raise ModdmError(f"the pelvis bone '{self.mapping[0]}' is connected to its parent, so it cannot move; "
-                             "disconnect it in Edit Mode")
-        # A rig with the reference skeleton's proportions also gets its other free bones' offsets keyed, so
-        # every joint lands exactly (the solver's pelvis and chest branch into bones of their own).
-        lengths = [abs(np.linalg.norm(rest[j] - rest[p]) - np.linalg.norm(ref[j] - ref[p]))
-                   for j, p in enumerate(skeleton.parents) if p >= 0]
-        self.exact = len(bones) == skeleton.count and max(lengths) < 1e-3
-        self.located = [j for j in bones if j == 0 or (self.exact and not self.connected[j])]
-
-        # The rig's floor: the lowest point (world z) of its feet at rest, a foot being the ankle's bone and every
-        # bone under it. Each foot point moves with the nearest mapped bone at or above it.
-        self.world = world
-        self.feet = {}
+            described.append(dict(joint=j, ancestor=joint_of[parent.name] if parent is not None else None,
+                                  head=np.array(bone.head_local), frame=np.array(bone.matrix_local.to_3x3().normalized()),
+                                  connected=bone.use_connect))
+        # A foot: the ankle's bone and every bone under it, each point moving with the nearest mapped bone at or
+        # above it; the lowest at rest is the rig's floor.
+        feet = []
         for side in ("left", "right"):
-            ankle = names.index(f"{side}_ankle")
-            if ankle not in bones:
-                continue
-            points, stack = [], [bones[ankle]]
+            ankle = skeleton.joint_names.index(f"{side}_ankle")
+            points, stack = [], [bones[ankle]] if ankle in bones else []
             while stack:
                 bone = stack.pop()
                 stack.extend(bone.children)
                 driver = bone
                 while driver.name not in joint_of:
                     driver = driver.parent
-                for point in (bone.head_local, bone.tail_local):
-                    points.append((joint_of[driver.name], np.array(point)))
-            self.feet[side] = points
-        rest_points = [p for points in self.feet.values() for _, p in points] or \
-            [np.array(b.head_local) for b in bones.values()]
-        self.floor = float(min((world @ np.append(p, 1.0))[2] for p in rest_points))
-        self.rest_pelvis_world = heads_world[0]
-        # Mapped joints from the pelvis down to each mapped joint (the pelvis excluded).
-        self.path = {}
-        for j in bones:
-            chain, k = [], j
-            while k is not None and k != 0:
-                chain.append(k)
-                k = self.ancestor[k]
-            self.path[j] = chain[::-1]
+                points += [(joint_of[driver.name], np.array(p)) for p in (bone.head_local, bone.tail_local)]
+            feet.append(points)
+        self.bone_joints = [d["joint"] for d in described]
+        try:
+            self.rig = require("Rig")(described, world, H3D_TO_BLENDER, feet)
+        except (RuntimeError, ValueError) as error:
+            raise ModdmError(f"armature '{obj.name}' (pelvis bone '{self.mapping[0]}'): {error}") from None
+        self.scale, self.exact = self.rig.scale, self.rig.exact
+        self.located = [j for j, located in zip(self.bone_joints, self.rig.located) if located]
+        self.rest = np.asarray(self.rig.solve_rest)  # reference axes, reference bone lengths
+        self.offset = np.zeros(3)
 
     def report(self):
         text = f"rig preset {self.preset}: {len(self.mapping)}/{self.skeleton.count} joints mapped"

@@ -66,7 +66,7 @@ int run(const std::vector<std::string>& all_args) {
   auto [argv, between] = take_between(all_args);
   moddm::cli::Args args(argv);
   args.allow_only({"seconds", "seed", "out", "model", "steps", "guidance", "count", "truncation", "threads",
-                   "segments", "continue", "between", "context"});
+                   "segments", "continue", "between", "context", "foot-cleanup"});
   const bool has_segments = args.has("segments");
   if (args.positional().size() != (has_segments ? 0u : 1u))
     throw std::invalid_argument(has_segments ? "give either a prompt or --segments, not both"
@@ -78,6 +78,10 @@ int run(const std::vector<std::string>& all_args) {
   const std::string ext = out.extension().string();
   if (ext != ".bvh" && ext != ".npy" && ext != ".json")
     throw std::invalid_argument("--out must end in .bvh (reference skeleton), .npy (features) or .json, got " + out.string());
+  // The BVH's pose is the one the add-on keys onto its reference armature, the foot cleanup on by default as there.
+  const std::string cleanup = args.get("foot-cleanup", "on");
+  if (cleanup != "on" && cleanup != "off")
+    throw std::invalid_argument("--foot-cleanup takes on or off, got " + cleanup);
   const std::string model_dir = args.get("model", moddm::default_model_dir());
   moddm::configure_torch_threads(std::max(1, args.get_int("threads", 1)));
   auto generator = moddm::MotionGenerator::load(model_dir);
@@ -152,7 +156,13 @@ int run(const std::vector<std::string>& all_args) {
     } else {
       const moddm::Joints joints = moddm::splice_motion(moddm::features_to_joints(features), before_joints, after_joints);
       if (ext == ".bvh") {
-        moddm::write_reference_bvh(path, joints, double(fps));
+        moddm::RigPoseOptions options;
+        // Only the new frames are cleaned up, as in the add-on: given motion stays as it was.
+        options.contacts = moddm::FootContacts::Zero(features.rows(), 4);
+        const int64_t begin = result.new_begin(), count = result.new_end() - begin;
+        options.contacts->middleRows(begin, count) = features.block(begin, moddm::FeatureLayout::kFootContact, count, 4);
+        options.pin_feet = cleanup == "on";
+        moddm::write_reference_bvh(path, joints, double(fps), options);
       } else {
         nlohmann::json segment_list = nlohmann::json::array();
         for (const auto& seg : result.segments)
@@ -196,7 +206,8 @@ moddm::cli::RegisterCommand reg("generate",
                                 "[--model DIR]; a prompt chaining clauses (then, and then, after that, afterwards, "
                                 "before, ;) is generated clause by clause, or give [--segments \"caption: s; caption: "
                                 "s\"]; [--continue clip.npy|.bvh] continues a motion, [--between a b] fills the "
-                                "--seconds between two; [--context s] given motion each window sees (default 0.4)",
+                                "--seconds between two; [--context s] given motion each window sees (default 0.4); "
+                                "[--foot-cleanup on|off] holds planted feet in the BVH as the add-on does (default on)",
                                 run);
 
 }  // namespace

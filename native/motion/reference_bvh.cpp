@@ -4,7 +4,7 @@
 #include <cmath>
 #include <stdexcept>
 
-#include "motion/pose_solver.h"
+#include "motion/rig_pose.h"
 
 namespace moddm {
 namespace {
@@ -14,34 +14,10 @@ using Vec3 = Eigen::Vector3d;
 
 const double kPi = std::acos(-1.0);
 
-// Joints whose several child bones one BVH rotation has to carry.
-constexpr int kBranches[2] = {Pelvis, Spine3};
-
 std::vector<std::vector<int>> children() {
   std::vector<std::vector<int>> c(kNumJoints);
   for (int j = 1; j < kNumJoints; ++j) c[Skeleton::parents()[j]].push_back(j);
   return c;
-}
-
-Vec3 joint(const Joints& joints, Eigen::Index t, int j) { return joints.row(t).segment<3>(3 * j).transpose(); }
-
-// Chest frame from its own child bones (the collar line and the neck), which move rigidly together.
-Mat3 chest_frame(const Joints& joints, Eigen::Index t, const Mat3& fallback) {
-  const Vec3 a = joint(joints, t, LeftCollar) - joint(joints, t, RightCollar);
-  const Vec3 b = joint(joints, t, Neck) - joint(joints, t, Spine3);
-  const auto rest = Skeleton::reference_rest_positions();
-  const Vec3 ra = rest[LeftCollar] - rest[RightCollar], rb = rest[Neck] - rest[Spine3];
-  auto frame = [](const Vec3& x, const Vec3& y, Mat3& out) {
-    const Vec3 e1 = x.normalized(), e2 = (y - y.dot(e1) * e1);
-    if (e2.norm() < 1e-9) return false;
-    out.col(0) = e1;
-    out.col(1) = e2.normalized();
-    out.col(2) = e1.cross(out.col(1));
-    return true;
-  };
-  Mat3 f, rf;
-  if (!frame(a, b, f) || !frame(ra, rb, rf)) return fallback;
-  return f * rf.transpose();
 }
 
 // Z-X-Y Euler angles (R = Rz * Rx * Ry) in radians, the equivalent triple nearest `previous`.
@@ -59,26 +35,16 @@ Vec3 zxy_angles(const Mat3& r, const Vec3* previous) {
 
 }  // namespace
 
-BvhClip reference_bvh_clip(const Joints& joints, double fps) {
+BvhClip reference_bvh_clip(const Joints& joints, double fps, const RigPoseOptions& options) {
   if (!(fps > 0) || !std::isfinite(fps))
     throw std::invalid_argument("reference_bvh: fps must be positive (HumanML3D motion is 20 fps)");
-  const PoseSequence pose = solve_pose(joints);
-  const auto bones = world_rotations(pose);
+  const Rig rig = Rig::reference();
+  const RigPose pose = rig.pose(joints, options);
   const auto kids = children();
   const auto rest = Skeleton::reference_rest_positions();
   const auto& names = Skeleton::joint_names();
   const auto& parents = Skeleton::parents();
-  const int frames = pose.frames();
-
-  // World rotation of each BVH joint: that of the bone leaving it.
-  std::vector<std::array<Mat3, kNumJoints>> world(frames);
-  for (int t = 0; t < frames; ++t)
-    for (int j = 0; j < kNumJoints; ++j) {
-      if (kids[j].empty()) world[t][j] = bones[t][j].toRotationMatrix();
-      else if (kids[j].size() == 1) world[t][j] = bones[t][kids[j][0]].toRotationMatrix();
-      else if (j == Pelvis) world[t][j] = bones[t][Pelvis].toRotationMatrix();
-      else world[t][j] = chest_frame(joints, t, bones[t][j].toRotationMatrix());
-    }
+  const int frames = static_cast<int>(pose.joints.rows());
 
   // Depth-first order, the order a BVH file lists its joints in.
   std::vector<int> order, index(kNumJoints);
@@ -100,12 +66,9 @@ BvhClip reference_bvh_clip(const Joints& joints, double fps) {
     b.name = names[j];
     b.parent = j == Pelvis ? -1 : index[parents[j]];
     b.first_channel = channel;
-    if (j == Pelvis) {
-      b.channels = {BvhChannel::Xposition, BvhChannel::Yposition, BvhChannel::Zposition};
-    } else {
-      b.offset = rest[j] - rest[parents[j]];
-    }
-    b.channels.insert(b.channels.end(), {BvhChannel::Zrotation, BvhChannel::Xrotation, BvhChannel::Yrotation});
+    if (j != Pelvis) b.offset = rest[j] - rest[parents[j]];
+    b.channels = {BvhChannel::Xposition, BvhChannel::Yposition, BvhChannel::Zposition,
+                  BvhChannel::Zrotation, BvhChannel::Xrotation, BvhChannel::Yrotation};
     channel += static_cast<int>(b.channels.size());
     if (kids[j].empty()) {
       b.has_end_site = true;
@@ -113,38 +76,33 @@ BvhClip reference_bvh_clip(const Joints& joints, double fps) {
     }
     clip.joints.push_back(b);
   }
-  for (int branch : kBranches)
-    for (int c : kids[branch]) {
-      Vec3 mean = Vec3::Zero();
-      for (int t = 0; t < frames; ++t)
-        mean += world[t][branch].transpose() * (joint(joints, t, c) - joint(joints, t, branch));
-      if (mean.norm() > 1e-9)
-        clip.joints[index[c]].offset = mean.normalized() * Skeleton::reference_bone_lengths()[c];
-    }
 
+  // The reference rig's bone j is joint j, at rest aligned with the file's axes: its rotation is the joint's
+  // local rotation and its location the joint's position channels less the OFFSET.
   clip.motion.resize(frames, channel);
   std::vector<Vec3> previous(kNumJoints);
   for (int t = 0; t < frames; ++t) {
     for (int j = 0; j < kNumJoints; ++j) {
-      const Mat3 local = j == Pelvis ? world[t][j] : Mat3(world[t][parents[j]].transpose() * world[t][j]);
+      const auto q = pose.rotations[j].row(t);
+      const Mat3 local = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).normalized().toRotationMatrix();
       const Vec3 angles = zxy_angles(local, t > 0 ? &previous[j] : nullptr);
       previous[j] = angles;
-      int col = clip.joints[index[j]].first_channel;
-      if (j == Pelvis) {
-        clip.motion.block<1, 3>(t, col) = pose.root_translation.row(t);
-        col += 3;
-      }
-      clip.motion.block<1, 3>(t, col) = (angles * 180.0 / kPi).transpose();
+      const int col = clip.joints[index[j]].first_channel;
+      const Vec3 rest_offset = j == Pelvis ? rest[Pelvis] : Vec3(rest[j] - rest[parents[j]]);
+      clip.motion.block<1, 3>(t, col) = pose.locations[j]->row(t) + rest_offset.transpose();
+      clip.motion.block<1, 3>(t, col + 3) = (angles * 180.0 / kPi).transpose();
     }
   }
   clip.motion = unwrapped_motion(clip);
   return clip;
 }
 
-std::string reference_bvh(const Joints& joints, double fps) { return format_bvh(reference_bvh_clip(joints, fps)); }
+std::string reference_bvh(const Joints& joints, double fps, const RigPoseOptions& options) {
+  return format_bvh(reference_bvh_clip(joints, fps, options));
+}
 
-void write_reference_bvh(const std::string& path, const Joints& joints, double fps) {
-  write_bvh(path, reference_bvh_clip(joints, fps));
+void write_reference_bvh(const std::string& path, const Joints& joints, double fps, const RigPoseOptions& options) {
+  write_bvh(path, reference_bvh_clip(joints, fps, options));
 }
 
 }  // namespace moddm

@@ -1,4 +1,4 @@
-// Python access to the pose solver and the reference-skeleton BVH writer.
+// Python access to the pose solver, the foot cleanup, the rig-pose stage and the reference-skeleton BVH writer.
 #include <pybind11/numpy.h>
 #include <pybind11/stl.h>
 
@@ -6,8 +6,10 @@
 #include <stdexcept>
 #include <string>
 
+#include "motion/foot_contacts.h"
 #include "motion/pose_solver.h"
 #include "motion/reference_bvh.h"
+#include "motion/rig_pose.h"
 #include "python/module.h"
 
 namespace py = pybind11;
@@ -41,6 +43,67 @@ Rest to_rest(const std::optional<InputArray>& a) {
   Rest rest;
   for (int j = 0; j < kNumJoints; ++j) rest[j] = Eigen::Vector3d(a->at(j, 0), a->at(j, 1), a->at(j, 2));
   return rest;
+}
+
+std::optional<FootContacts> to_contacts(const std::optional<InputArray>& a, py::ssize_t frames) {
+  if (!a) return std::nullopt;
+  expect_shape(*a, {frames, 4}, "foot contacts: expected (frames, 4) L_ankle, L_foot, R_ankle, R_foot per joint frame; the array");
+  FootContacts c(frames, 4);
+  std::copy(a->data(), a->data() + a->size(), c.data());
+  return c;
+}
+
+py::array_t<double> joints_array(const Joints& joints) {
+  py::array_t<double> out({joints.rows(), py::ssize_t(kNumJoints), py::ssize_t(3)});
+  std::copy(joints.data(), joints.data() + joints.size(), out.mutable_data());
+  return out;
+}
+
+py::array_t<double> matrix_array(const Eigen::MatrixXd& m) {
+  py::array_t<double> out({m.rows(), m.cols()});
+  auto o = out.mutable_unchecked<2>();
+  for (Eigen::Index r = 0; r < m.rows(); ++r)
+    for (Eigen::Index c = 0; c < m.cols(); ++c) o(r, c) = m(r, c);
+  return out;
+}
+
+template <int R, int C>
+Eigen::Matrix<double, R, C> fixed(const InputArray& a, const std::string& what) {
+  expect_shape(a, {R, C}, what + ": expected (" + std::to_string(R) + ", " + std::to_string(C) + "); the array");
+  Eigen::Matrix<double, R, C> m;
+  for (int r = 0; r < R; ++r)
+    for (int c = 0; c < C; ++c) m(r, c) = a.at(r, c);
+  return m;
+}
+
+// bones: a list of dicts {joint, ancestor, head (3,), frame (3, 3), connected}; feet: [left, right], each a list
+// of (joint, point (3,)).
+RigSpec to_rig_spec(const py::list& bones, const InputArray& world, const InputArray& reference_to_world,
+                    const py::list& feet) {
+  RigSpec spec;
+  for (const auto& item : bones) {
+    const auto d = item.cast<py::dict>();
+    RigBone b;
+    b.joint = d["joint"].cast<int>();
+    b.ancestor = d["ancestor"].is_none() ? -1 : d["ancestor"].cast<int>();
+    const InputArray head = d["head"].cast<InputArray>();
+    expect_shape(head, {3}, "bone head: expected (3,); the array");
+    b.head = Eigen::Vector3d(head.at(0), head.at(1), head.at(2));
+    b.frame = fixed<3, 3>(d["frame"].cast<InputArray>(), "bone frame");
+    b.connected = d["connected"].cast<bool>();
+    spec.bones.push_back(b);
+  }
+  spec.world = fixed<4, 4>(world, "world matrix");
+  spec.reference_to_world = fixed<3, 3>(reference_to_world, "reference_to_world");
+  if (feet.size() != 2) throw std::invalid_argument("feet: expected [left points, right points]");
+  for (int side = 0; side < 2; ++side)
+    for (const auto& item : feet[side].cast<py::list>()) {
+      const auto pair = item.cast<py::tuple>();
+      const InputArray point = pair[1].cast<InputArray>();
+      expect_shape(point, {3}, "foot point: expected (3,); the array");
+      spec.feet[side].emplace_back(pair[0].cast<int>(), Eigen::Vector3d(point.at(0), point.at(1), point.at(2)));
+    }
+  return spec;
 }
 
 }  // namespace
@@ -107,14 +170,96 @@ static RegisterBindings reg([](py::module_& m) {
       "Joint positions (frames, 22, 3) of a pose from solve_pose on a rest skeleton (default the reference).");
   m.def(
       "write_reference_bvh",
-      [](const std::string& path, const InputArray& joints, double fps) {
+      [](const std::string& path, const InputArray& joints, double fps, const std::optional<InputArray>& contacts,
+         bool pin) {
         const Joints j = to_joints(joints);
+        RigPoseOptions options;
+        options.contacts = to_contacts(contacts, j.rows());
+        options.pin_feet = pin;
         py::gil_scoped_release release;
-        write_reference_bvh(path, j, fps);
+        write_reference_bvh(path, j, fps, options);
       },
-      py::arg("path"), py::arg("joints"), py::arg("fps") = double(kFps),
+      py::arg("path"), py::arg("joints"), py::arg("fps") = double(kFps), py::arg("contacts") = py::none(),
+      py::arg("pin_feet") = false,
       "Writes joint positions (frames, 22, 3) as a BVH on the reference skeleton (metres, Y up, joints named\n"
-      "as JOINT_NAMES). See motion/reference_bvh.h.");
+      "as JOINT_NAMES), posed as the add-on keys the reference armature; pin_feet with contacts (frames, 4)\n"
+      "applies the foot cleanup first. See motion/reference_bvh.h.");
+  m.def(
+      "pin_feet",
+      [](const InputArray& joints, const InputArray& contacts) {
+        const Joints j = to_joints(joints);
+        const FootContacts c = *to_contacts(contacts, j.rows());
+        Joints out;
+        {
+          py::gil_scoped_release release;
+          out = pin_feet(j, c);
+        }
+        return joints_array(out);
+      },
+      py::arg("joints"), py::arg("contacts"),
+      "The foot cleanup: joints (frames, 22, 3) with planted feet held where they landed (contacts (frames, 4)\n"
+      "L_ankle, L_foot, R_ankle, R_foot, planted above 0.5), knees re-solved by two-bone IK. See\n"
+      "motion/foot_contacts.h.");
+  m.attr("FOOT_MAX_HOLD") = FootCleanup::kMaxHold;
+  m.attr("FOOT_MAX_TURN") = FootCleanup::kMaxTurn;
+  m.attr("SETTLE_LIMIT") = RigPoseOptions::kSettleLimit;
+
+  py::class_<Rig>(m, "Rig",
+                  "A rig whose bones play skeleton joints, for the rig-pose stage (motion/rig_pose.h).\n"
+                  "Rig(bones, world, reference_to_world, feet): bones a list of dicts {joint, ancestor (joint or\n"
+                  "None), head (3,), frame (3, 3) rest axes as columns, connected}, armature space; world (4, 4)\n"
+                  "armature -> world; reference_to_world (3, 3) reference axes (Y up, facing +Z) -> world axes;\n"
+                  "feet [left, right], each a list of (joint carrying it, armature-space point).")
+      .def(py::init([](const py::list& bones, const InputArray& world, const InputArray& reference_to_world,
+                       const py::list& feet) { return Rig(to_rig_spec(bones, world, reference_to_world, feet)); }),
+           py::arg("bones"), py::arg("world"), py::arg("reference_to_world"), py::arg("feet"))
+      .def_static("reference", &Rig::reference, "The reference skeleton as a rig (what the reference BVH is posed on).")
+      .def_property_readonly("scale", &Rig::scale)
+      .def_property_readonly("exact", &Rig::exact)
+      .def_property_readonly("floor", &Rig::floor)
+      .def_property_readonly("located", [](const Rig& r) {
+        std::vector<bool> out;
+        for (size_t k = 0; k < r.spec().bones.size(); ++k) out.push_back(r.located(static_cast<int>(k)));
+        return out;
+      })
+      .def_property_readonly("solve_rest", [](const Rig& r) {
+        py::array_t<double> out({py::ssize_t(kNumJoints), py::ssize_t(3)});
+        auto o = out.mutable_unchecked<2>();
+        for (int j = 0; j < kNumJoints; ++j)
+          for (int k = 0; k < 3; ++k) o(j, k) = r.solve_rest()[j][k];
+        return out;
+      })
+      .def(
+          "pose",
+          [](const Rig& rig, const InputArray& joints, const std::optional<InputArray>& contacts, bool pin,
+             bool feet_on_floor) {
+            const Joints j = to_joints(joints);
+            RigPoseOptions options;
+            options.contacts = to_contacts(contacts, j.rows());
+            options.pin_feet = pin;
+            options.feet_on_floor = feet_on_floor;
+            RigPose pose;
+            {
+              py::gil_scoped_release release;
+              pose = rig.pose(j, options);
+            }
+            py::list rotations, locations;
+            for (size_t k = 0; k < pose.rotations.size(); ++k) {
+              rotations.append(matrix_array(pose.rotations[k]));
+              locations.append(pose.locations[k] ? py::object(matrix_array(*pose.locations[k])) : py::object(py::none()));
+            }
+            py::dict out;
+            out["rotations"] = rotations;
+            out["locations"] = locations;
+            out["offset"] = py::make_tuple(pose.offset.x(), pose.offset.y(), pose.offset.z());
+            out["joints"] = joints_array(pose.joints);
+            return out;
+          },
+          py::arg("joints"), py::arg("contacts") = py::none(), py::arg("pin_feet") = false,
+          py::arg("feet_on_floor") = false,
+          "The rig's pose for joints (frames, 22, 3): a dict of rotations (per bone, (frames, 4) w x y z in the\n"
+          "bone's rest frame), locations (per bone, (frames, 3) or None), offset (world offset of the keyed\n"
+          "motion) and joints (as posed, after the foot cleanup).");
 });
 
 }  // namespace moddm::python

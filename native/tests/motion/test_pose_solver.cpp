@@ -238,7 +238,7 @@ TEST(ReferenceBvh, ReadsBackToTheJoints) {
   ASSERT_EQ(clip.joints.size(), static_cast<size_t>(kNumJoints));
   EXPECT_EQ(clip.frames, joints.rows());
   EXPECT_NEAR(clip.frame_time, 0.05, 1e-12);
-  EXPECT_EQ(clip.num_channels(), 6 + 3 * (kNumJoints - 1));
+  EXPECT_EQ(clip.num_channels(), 6 * kNumJoints);  // positions and rotations on every joint
   // The file lists joints depth-first: map them back to skeleton order by name.
   std::array<int, kNumJoints> in_file;
   for (int j = 0; j < kNumJoints; ++j) {
@@ -248,7 +248,7 @@ TEST(ReferenceBvh, ReadsBackToTheJoints) {
   for (int j = 1; j < kNumJoints; ++j) {
     const BvhJoint& b = clip.joints[in_file[j]];
     EXPECT_EQ(b.parent, in_file[Skeleton::parents()[j]]) << b.name;
-    EXPECT_EQ(b.channels.size(), 3u);
+    EXPECT_EQ(b.channels.size(), 6u);
     EXPECT_NEAR(b.offset.norm(), Skeleton::reference_bone_lengths()[j], 1e-9) << b.name;
   }
   for (int leaf : {int(LeftFoot), int(RightFoot), int(Head), int(LeftWrist), int(RightWrist)})
