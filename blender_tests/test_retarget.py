@@ -314,6 +314,16 @@ def test_shape_maps_known_rigs_too():
         bpy.data.objects.remove(obj)
 
 
+def refusal(obj, accepted):
+    """The message binding obj under AUTO is refused with; `accepted` is the failure if it is not."""
+    try:
+        RigBinding(obj, 'AUTO')
+    except generation.ModdmError as error:
+        print(f"  {error}")
+        return str(error)
+    raise AssertionError(accepted)
+
+
 def test_rigify_metarig_and_generated_rig():
     """Rigify's human metarig takes the motion like the other rigs; the rig Rigify generates from it, whose DEF- bones
     follow its controls through constraints, is refused with a message saying why, not keyed to no effect."""
@@ -321,13 +331,7 @@ def test_rigify_metarig_and_generated_rig():
     metarig = bpy.context.view_layer.objects.active
     assert bpy.ops.pose.rigify_generate() == {'FINISHED'}
     generated = next(o for o in bpy.data.objects if o.type == 'ARMATURE' and o is not metarig and "DEF-spine" in o.data.bones)
-    try:
-        RigBinding(generated, 'AUTO')
-    except generation.ModdmError as error:
-        message = str(error)
-    else:
-        raise AssertionError("a generated Rigify rig's constrained DEF- bones were accepted")
-    print(f"  {message}")
+    message = refusal(generated, "a generated Rigify rig's constrained DEF- bones were accepted")
     assert "follow other bones through constraints" in message and "DEF-" in message and "metarig" in message
 
 
@@ -345,13 +349,7 @@ def test_unmappable_rig_message():
         bone.parent = parent
         parent = bone
     bpy.ops.object.mode_set(mode='OBJECT')
-    try:
-        RigBinding(obj, 'AUTO')
-    except generation.ModdmError as error:
-        message = str(error)
-    else:
-        raise AssertionError("a rig without legs must be refused")
-    print(f"  {message}")
+    message = refusal(obj, "a rig without legs must be refused")
     assert "found no hips bone with two legs" in message and "missing: pelvis" in message
     assert "moddm panel" in message and "Bone names" in message
 
