@@ -2,8 +2,8 @@
 """Batch text-to-motion over a Dask cluster: one motion file per prompt in one folder, with a manifest.
 
   python3 scripts/dask_batch.py --prompts prompts.txt|prompts.csv --out DIR
-          [--scheduler tcp://HOST:PORT | --workers N [--threads T]] [--format bvh|npy] [--seconds S] [--seed N] [--steps N]
-          [--guidance G] [--model DIR] [--chunk K] [--retries R] [--timeout S]
+          [--scheduler tcp://HOST:PORT | --workers N [--threads T]] [--format bvh|npy] [--seconds S] [--seed N]
+          [--steps N] [--guidance G] [--model DIR] [--chunk K] [--retries R] [--timeout S]
 
 Prompt files as for the add-on's batch.py (addon/moddm/prompt_file.py). Each worker loads the model once (a worker
 plugin) and generates chunks of prompts; this process writes every file (temp + rename, so no half files, and the
@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 import types
+from concurrent.futures import CancelledError
 
 import numpy as np
 from distributed import Client, LocalCluster, WorkerPlugin, get_worker, wait
@@ -157,7 +158,8 @@ def connect(args):
             client.close()
             raise TimeoutError(f"no worker joined {args.scheduler} within {args.timeout:g} s") from None
         return client, None
-    cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    # dashboard_address ":0": any free port for its HTTP server, so that batches side by side do not collide.
+    cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                            silence_logs=logging.ERROR, env={"OMP_NUM_THREADS": str(args.threads)})
     return Client(cluster, timeout=args.timeout), cluster
 
@@ -168,12 +170,13 @@ def _duration(seconds):
 
 
 def run(client, rows, args, native):
-    """Submits the to-do rows in chunks and writes results as they come; returns the rows generated this run."""
+    """Submits the to-do rows in chunks and writes results as they come; returns (prompts done, seconds)."""
     todo = [r for r in rows if not r["status"]]
     by_index = {r["index"]: r for r in todo}
     chunks = [todo[i:i + args.chunk] for i in range(0, len(todo), args.chunk)]
     futures = {client.submit(generate_chunk, [(r["index"], r["prompt"], float(r["seconds"]), r["seed"]) for r in chunk],
-                             args.model, args.steps, args.guidance, retries=args.retries, pure=False): chunk for chunk in chunks}
+                             args.model, args.steps, args.guidance, retries=args.retries, pure=False): chunk
+               for chunk in chunks}
     pending, done, started = set(futures), 0, time.perf_counter()
     workers, alone_since, last_manifest = set(client.scheduler_info()["workers"]), None, 0.0
     while pending:
@@ -184,6 +187,8 @@ def run(client, rows, args, native):
         for future in finished:
             try:
                 results = future.result()
+            except CancelledError:  # the scheduler is gone: the whole batch stops, no prompt failed
+                raise
             except Exception as error:  # the task failed on every try, or killed too many workers (KilledWorker)
                 results = [(r["index"], None, f"{type(error).__name__}: {error}", "") for r in futures[future]]
             for index, features, error, worker in results:
@@ -237,15 +242,16 @@ def main(argv):
     except SystemExit as stop:
         return stop.code
     if args.workers < 1 or args.threads < 1 or args.chunk < 1 or args.retries < 0 or args.timeout <= 0:
-        print("moddm dask-batch: --workers, --threads and --chunk must be at least 1, --retries at least 0, --timeout positive",
-              file=sys.stderr)
+        print("moddm dask-batch: --workers, --threads and --chunk must be at least 1, --retries at least 0, "
+              "--timeout positive", file=sys.stderr)
         return 2
     native, prompt_file = addon_modules()
     args.model = os.path.abspath(os.path.expanduser(args.model))
     try:
         jobs = prompt_file.read_prompts(args.prompts, args.seconds, args.seed)
         if not jobs:
-            raise native.ModdmError(f"no prompts in '{args.prompts}' (one a line, or CSV rows prompt,seconds,seed,name)")
+            raise native.ModdmError(f"no prompts in '{args.prompts}' (one a line, or CSV rows "
+                                    "prompt,seconds,seed,name)")
         if not args.scheduler and not os.path.isdir(args.model):
             raise native.ModdmError(f"no model directory at '{args.model}'")
         native.module()
@@ -278,15 +284,21 @@ def main(argv):
     except (OSError, TimeoutError, ValueError, RuntimeError) as error:  # no scheduler, no workers, model not loaded
         print(f"moddm dask-batch: {error}", file=sys.stderr)
         code = 2
+    except CancelledError:
+        print("moddm dask-batch: the scheduler dropped the batch (it stopped, or the connection to it was lost); "
+              "a re-run resumes", file=sys.stderr)
+        code = 2
     finally:
         if started or not todo:
             os.makedirs(args.out, exist_ok=True)
             write_manifest(rows, args.out)
         if client is not None:
+            if code:  # its teardown logs the reconnecting it gives up as errors; the line above said what happened
+                logging.disable(logging.ERROR)
             client.close()
         if cluster is not None:
             cluster.close()
-    if code == 2:
+    if code == 2 and not started:
         return code
     failed = [r for r in rows if r["status"] == "failed"]
     written = sum(r["status"] == "ok" for r in rows)

@@ -112,7 +112,7 @@ def cluster(tmp_path):
 
     scheduler_file = tmp_path / "scheduler.json"
     try:
-        start("scheduler", "dask-scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+        scheduler, _ = start("scheduler", "dask-scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
               "--scheduler-file", str(scheduler_file))
         deadline = time.monotonic() + 60
         while not scheduler_file.exists() and time.monotonic() < deadline:
@@ -120,7 +120,7 @@ def cluster(tmp_path):
         address = json.loads(scheduler_file.read_text())["address"]
         workers = [start(f"worker{i}", "dask-worker", address, "--no-nanny", "--nthreads", "1", "--no-dashboard")
                    for i in range(2)]
-        yield address, {_worker_address(log, deadline): process for process, log in workers}
+        yield address, {_worker_address(log, deadline): process for process, log in workers}, scheduler
     finally:
         for process in started:
             if process.poll() is None:
@@ -133,32 +133,44 @@ def cluster(tmp_path):
                 process.wait()
 
 
-def test_killed_worker_still_completes_every_prompt(moddm_native, cluster, tmp_path):
-    address, workers = cluster
-    prompts = prompt_csv(tmp_path / "prompts.csv", 20)
-    out, log = str(tmp_path / "out"), tmp_path / "client.log"
+def batch_with_a_kill(address, workers, count, out, log, results, kill):
+    """Runs `count` prompts on the scheduler, calls kill(results per worker) once `results` have come, and returns
+    (exit code, output) when the batch ends."""
+    prompts = prompt_csv(os.path.join(os.path.dirname(out), "prompts.csv"), count)
     client = subprocess.Popen([sys.executable, SCRIPT, "--prompts", prompts, "--out", out, "--scheduler", address,
-                               "--format", "npy", "--steps", "25", "--chunk", "2"],
+                               "--format", "npy", "--steps", "25", "--chunk", "2", "--timeout", "10"],
                               stdout=open(log, "w"), stderr=subprocess.STDOUT, text=True, env=ENV)
     try:
-        # Kill a worker once it has written some results and the batch is well under way.
         deadline = time.monotonic() + 240
-        victim = None
-        while victim is None and client.poll() is None and time.monotonic() < deadline:
+        while client.poll() is None and time.monotonic() < deadline:
             text = log.read_text()
-            done_by = {a: text.count(f"({a})") for a in workers}
-            if sum(done_by.values()) >= 4:
-                victim = max(done_by, key=done_by.get)
+            counts = {a: text.count(f"({a})") for a in workers}
+            if sum(counts.values()) >= results:
+                kill(counts)
+                break
             time.sleep(0.1)
-        assert victim is not None, log.read_text()
-        os.kill(workers[victim].pid, signal.SIGKILL)
-        workers[victim].wait()
+        else:
+            raise AssertionError(f"fewer than {results} results: {log.read_text()}")
         client.wait(timeout=240)
     finally:
         if client.poll() is None:
             client.kill()
-    text = log.read_text()
-    assert client.returncode == 0, text
+    return client.returncode, log.read_text()
+
+
+def test_killed_worker_still_completes_every_prompt(moddm_native, cluster, tmp_path):
+    address, workers, _ = cluster
+    killed = []
+
+    def kill_the_busier(counts):
+        killed.append(max(counts, key=counts.get))
+        os.kill(workers[killed[0]].pid, signal.SIGKILL)
+        workers[killed[0]].wait()
+
+    out = str(tmp_path / "out")
+    code, text = batch_with_a_kill(address, workers, 20, out, tmp_path / "client.log", 4, kill_the_busier)
+    assert code == 0, text
+    [victim] = killed
     assert f"worker {victim} left (1 remain)" in text
     assert "20 written (0 from before), 0 failed, 0 not run" in text
     rows = manifest(out)
@@ -167,12 +179,26 @@ def test_killed_worker_still_completes_every_prompt(moddm_native, cluster, tmp_p
     [survivor] = set(workers) - {victim}
     by_worker = {a: sum(r["worker"] == a for r in rows) for a in workers}
     assert by_worker[victim] >= 1 and by_worker[survivor] >= 10 and sum(by_worker.values()) == 20
-    # A rescheduled chunk gives the motion its prompt and seed give anywhere (up to the float rounding of another
-    # LibTorch thread count).
+    # A worker's motion is the one its prompt and seed give anywhere (up to the float rounding of another LibTorch
+    # thread count).
     row = next(r for r in rows if r["worker"] == survivor)
     direct = moddm_native.Generator(MODEL).generate(row["prompt"], seconds=float(row["seconds"]), seed=int(row["seed"]),
                                                     steps=25)[0]
     np.testing.assert_allclose(np.load(os.path.join(out, row["file"])), direct, atol=1e-5)
+
+
+def test_lost_scheduler_stops_the_batch_and_keeps_what_was_written(cluster, tmp_path):
+    address, workers, scheduler = cluster
+    out = str(tmp_path / "out")
+    code, text = batch_with_a_kill(address, workers, 40, out, tmp_path / "client.log", 2, lambda _: scheduler.kill())
+    assert code == 2, text
+    assert "the scheduler dropped the batch" in text and "Traceback" not in text
+    rows = manifest(out)
+    written = [r for r in rows if r["status"] == "ok"]
+    assert len(rows) == 40 and 2 <= len(written) < 40
+    assert {r["status"] for r in rows} == {"ok", "not run"}
+    assert f"{len(written)} written (0 from before), 0 failed, {40 - len(written)} not run" in text
+    assert sorted(os.listdir(out)) == sorted(["manifest.csv"] + [r["file"] for r in written])
 
 
 def test_bad_input_fails_fast_with_a_message(tmp_path):
