@@ -4,7 +4,7 @@ variations), VQ-VAE decode, features -> joints, keying in Blender, diffusion tra
 Times are medians of --runs runs; native and twin runs alternate so that load from other jobs hits both alike.
 
   /usr/bin/python3 bench/bench_all.py [--model models/default] [--build build] [--data ~/data/bandai]
-        [--runs 3] [--threads 1] [--train-iterations 20] [--counts 1 4 8] [--no-blender] [--profile]
+        [--runs 3] [--threads 1] [--train-iterations 20] [--counts 1 4 8] [--sections ...] [--moddm CLI] [--profile]
 
 Native and twin generation run in this one process on the same libtorch_cpu (Debian's LibTorch and python3-torch),
 so one thread setting holds for both. The twin's generation is its sampling plus the native VQ-VAE decode, the
@@ -20,7 +20,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 
 import numpy as np
 
@@ -34,6 +33,7 @@ import twin  # noqa: E402
 from timing import median_of, timings  # noqa: E402
 
 PROMPT = "a person walks forward"
+SECTIONS = ["denoiser", "generation", "decode", "processes", "keying", "training"]
 SECONDS = 8.0
 BATCH = 64
 
@@ -41,6 +41,10 @@ BATCH = 64
 class Table:
     def __init__(self):
         self.rows = []
+
+    def failed(self, section, error):
+        self.rows.append((f"{section}: failed ({str(error).strip().splitlines()[-1][:80]})", None, None, "s", None))
+        print(f"  {section} failed: {error}", file=sys.stderr, flush=True)
 
     def add(self, item, native, twin_value=None, unit="s", faster_is="lower"):
         """faster_is: 'lower' for times, 'higher' for rates; the last column is the native speed-up either way."""
@@ -124,7 +128,9 @@ def bench_denoiser(table, model, generator, build, model_dir, threads):
         valid = torch.ones(2, L, dtype=torch.bool)
         twin_s = median_of(31, lambda: model(x, t, valid, text))
     table.add(f"denoiser forward, one guided step (2 x {L} tokens)", float(m.group(1)) / 1000 if m else None, twin_s)
-    return chained
+    if chained:
+        table.add(f"generate 30 s, 5 clauses, {chained.group(1)} windows (bench_generate, one run)",
+                  float(chained.group(2)))
 
 
 def bench_generation(table, model, schedule, generator, vqvae, runs, counts):
@@ -157,12 +163,10 @@ def bench_generation(table, model, schedule, generator, vqvae, runs, counts):
             g = "guided" if guidance != 1.0 else "unguided"
             table.add(f"sampler step, {g} ((T={T} - T=25) / {T - 25})", (n100 - n25) / (T - 25),
                       (w100 - w25) / (T - 25))
-    return ids
 
 
-def bench_processes(table, build, model_dir, ids, runs):
+def bench_processes(table, moddm, model_dir, ids, runs):
     """Whole processes, for end-to-end time and peak memory (RSS high-water mark)."""
-    moddm = os.path.join(build, "native", "cli", "moddm")
     with tempfile.TemporaryDirectory() as tmp:
         native_cmd = [moddm, "generate", PROMPT, "--seconds", str(SECONDS), "--model", model_dir,
                       "--out", os.path.join(tmp, "out.npy")]
@@ -188,7 +192,7 @@ def bench_decode(table, generator, vqvae, runs):
 def bench_keying(table):
     blender = shutil.which("blender")
     if not blender:
-        return
+        raise OSError("no blender on PATH")
     out = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P",
                           os.path.join(BENCH, "bench_keying.py")], capture_output=True, text=True, check=True).stdout
     m = re.search(r"= keying total:\s+([\d.]+) ms", out)
@@ -271,8 +275,7 @@ def twin_train(model_dir, generator, segments, iterations, seed=1234):
     return timings(iterations + 1, step)[1:]
 
 
-def bench_training(table, build, model_dir, data_dir, generator, iterations, threads):
-    moddm = os.path.join(build, "native", "cli", "moddm")
+def bench_training(table, moddm, model_dir, data_dir, generator, iterations, threads):
     log_every = max(1, iterations // 4)
     with tempfile.TemporaryDirectory() as tmp:
         data, run = os.path.join(tmp, "data"), os.path.join(tmp, "model")
@@ -312,10 +315,12 @@ def main():
     p.add_argument("--runs", type=int, default=3)
     p.add_argument("--threads", type=int, default=1, help="as `moddm generate`/`train` --threads")
     p.add_argument("--counts", type=int, nargs="+", default=[1, 4, 8])
-    p.add_argument("--train-iterations", type=int, default=20, help="0 leaves training out")
-    p.add_argument("--no-blender", action="store_true")
+    p.add_argument("--train-iterations", type=int, default=20)
+    p.add_argument("--sections", nargs="+", choices=SECTIONS, default=SECTIONS)
+    p.add_argument("--moddm", help="the CLI for whole processes and training (default: BUILD/native/cli/moddm)")
     p.add_argument("--profile", action="store_true", help="also print the twin's op profile of one generation")
     a = p.parse_args()
+    moddm = a.moddm or os.path.join(a.build, "native", "cli", "moddm")
 
     twin.configure_threads(a.threads)
     generator = _moddm.Generator(a.model)
@@ -323,18 +328,21 @@ def main():
     model = twin.load(a.model)
     c = model.config
     schedule = twin.Schedule(c["denoiser"]["num_codes"], c["denoiser"]["steps"])
+    ids = generator.encode_prompt(PROMPT)
     table = Table()
-    chained = bench_denoiser(table, model, generator, a.build, a.model, a.threads)
-    ids = bench_generation(table, model, schedule, generator, vqvae, a.runs, a.counts)
-    if chained:
-        table.add(f"generate 30 s, 5 clauses, {chained.group(1)} windows (bench_generate, one run)",
-                  float(chained.group(2)))
-    bench_decode(table, generator, vqvae, a.runs)
-    bench_processes(table, a.build, a.model, ids, a.runs)
-    if not a.no_blender:
-        bench_keying(table)
-    if a.train_iterations > 0:
-        bench_training(table, a.build, a.model, a.data, generator, a.train_iterations, a.threads)
+    work = {
+        "denoiser": lambda: bench_denoiser(table, model, generator, a.build, a.model, a.threads),
+        "generation": lambda: bench_generation(table, model, schedule, generator, vqvae, a.runs, a.counts),
+        "decode": lambda: bench_decode(table, generator, vqvae, a.runs),
+        "processes": lambda: bench_processes(table, moddm, a.model, ids, a.runs),
+        "keying": lambda: bench_keying(table),
+        "training": lambda: bench_training(table, moddm, a.model, a.data, generator, a.train_iterations, a.threads),
+    }
+    for section in a.sections:
+        try:  # one section failing (a CLI mid-change, no Blender) leaves the rest of the table
+            work[section]()
+        except (RuntimeError, subprocess.CalledProcessError, OSError) as e:
+            table.failed(section, getattr(e, "stderr", None) or e)
     print(f"\n{os.cpu_count()} cores, {a.threads} ATen thread(s); medians of {a.runs} runs\n")
     table.print()
     if a.profile:
