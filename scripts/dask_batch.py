@@ -85,13 +85,10 @@ def plan(jobs, fmt, prompt_file):
     for index, (line, name, prompt, seconds, seed) in enumerate(jobs, start=1):
         row = dict(index=index, line=line, prompt=prompt, seconds=seconds, seed=seed,
                    file=f"{prompt_file.file_name(index, name, prompt)}.{fmt}", status="", worker="", error="")
-        try:
+        try:  # an empty prompt is generated unconditionally, as in batch.py
             row["seconds"], row["seed"] = f"{float(seconds):g}", int(seed)
-            if not prompt:
-                raise ValueError("the prompt is empty: describe the motion, e.g. 'a person walks forward'")
-        except ValueError as error:
-            row.update(status="failed", error=str(error) if not prompt else
-                       f"duration '{seconds}' or seed '{seed}' is not a number")
+        except ValueError:
+            row.update(status="failed", error=f"duration '{seconds}' or seed '{seed}' is not a number")
         rows.append(row)
     return rows
 
