@@ -68,11 +68,17 @@ DenoiserBlockImpl::DenoiserBlockImpl(const DenoiserConfig& c) {
 }
 
 torch::Tensor DenoiserBlockImpl::forward(torch::Tensor x, const torch::Tensor& t, const torch::Tensor& valid,
-                                         const TextCondition& text) {
+                                         const KeysValues& text, const torch::Tensor& text_valid) {
   auto h = norm_self_(x, t);
   x = x + self_attention_(h, h, valid);
-  x = x + cross_attention_(norm_cross_(x, t), text.features, text.valid);
+  x = x + cross_attention_->attend(norm_cross_(x, t), text, text_valid);
   return x + mlp_->forward(norm_mlp_(x));
+}
+
+DenoiserContext DenoiserContext::rows(int64_t start, int64_t count) const {
+  DenoiserContext out{{}, valid.narrow(0, start, count)};
+  for (const KeysValues& kv : blocks) out.blocks.push_back(kv.rows(start, count));
+  return out;
 }
 
 DenoiserImpl::DenoiserImpl(const DenoiserConfig& config) : config_(config) {
@@ -85,16 +91,28 @@ DenoiserImpl::DenoiserImpl(const DenoiserConfig& config) : config_(config) {
   head_ = register_module("head", torch::nn::Linear(config_.width, config_.num_codes));
 }
 
+DenoiserContext DenoiserImpl::prepare(const TextCondition& text) {
+  DenoiserContext context{{}, text.valid};
+  for (auto& block : blocks_) context.blocks.push_back(block->project_text(text.features));
+  return context;
+}
+
 torch::Tensor DenoiserImpl::forward(const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& valid,
                                     const TextCondition& text) {
-  if (x_t.dim() != 2 || x_t.sizes() != valid.sizes()) throw std::invalid_argument("denoiser: x_t and valid must be [B, L]");
+  return forward(x_t, t, valid, prepare(text));
+}
+
+torch::Tensor DenoiserImpl::forward(const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& valid,
+                                    const DenoiserContext& context) {
+  if (x_t.dim() != 2 || (valid.defined() && x_t.sizes() != valid.sizes()))
+    throw std::invalid_argument("denoiser: x_t and valid must be [B, L]");
   if (x_t.size(1) > config_.max_tokens)
     throw std::invalid_argument("denoiser: at most " + std::to_string(config_.max_tokens) + " tokens, got " +
                                 std::to_string(x_t.size(1)));
-  if (t.dim() != 1 || t.size(0) != x_t.size(0) || text.batch() != x_t.size(0))
-    throw std::invalid_argument("denoiser: steps [B] and text condition must match the token batch");
+  if (t.dim() != 1 || (t.size(0) != x_t.size(0) && t.size(0) != 1) || context.batch() != x_t.size(0))
+    throw std::invalid_argument("denoiser: steps [B] or [1] and text condition must match the token batch");
   auto x = tokens_(x_t) + positions_(torch::arange(x_t.size(1), torch::kLong)).unsqueeze(0);
-  for (auto& block : blocks_) x = block(x, t, valid, text);
+  for (size_t i = 0; i < blocks_.size(); ++i) x = blocks_[i](x, t, valid, context.blocks[i], context.valid);
   return head_(final_norm_(x));
 }
 

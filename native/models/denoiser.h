@@ -40,10 +40,22 @@ class AdaLayerNormImpl : public torch::nn::Module {
 };
 TORCH_MODULE(AdaLayerNorm);
 
+// What stays fixed while one condition is sampled: the text's cross-attention keys and values in every block,
+// projected once instead of at each of the T steps.
+struct DenoiserContext {
+  std::vector<KeysValues> blocks;
+  torch::Tensor valid;  // [B, S] text positions attended to
+  int64_t batch() const { return valid.size(0); }
+  // Rows [start, start + count) of the batch (the caption rows of a guided batch).
+  DenoiserContext rows(int64_t start, int64_t count) const;
+};
+
 class DenoiserBlockImpl : public torch::nn::Module {
  public:
   explicit DenoiserBlockImpl(const DenoiserConfig& c);
-  torch::Tensor forward(torch::Tensor x, const torch::Tensor& t, const torch::Tensor& valid, const TextCondition& text);
+  torch::Tensor forward(torch::Tensor x, const torch::Tensor& t, const torch::Tensor& valid, const KeysValues& text,
+                        const torch::Tensor& text_valid);
+  KeysValues project_text(const torch::Tensor& features) { return cross_attention_->project(features); }
 
  private:
   AdaLayerNorm norm_self_{nullptr}, norm_cross_{nullptr};
@@ -56,10 +68,13 @@ TORCH_MODULE(DenoiserBlock);
 class DenoiserImpl : public torch::nn::Module {
  public:
   explicit DenoiserImpl(const DenoiserConfig& config);
-  // x_t [B, L] tokens in [0, K], t [B] steps in [1, T], valid [B, L] bool (false at padding, never attended to),
-  // text the condition. Returns x0 logits [B, L, K].
+  // x_t [B, L] tokens in [0, K], t [B] steps in [1, T] (or [1], the same step for every row), valid [B, L] bool
+  // (false at padding, never attended to; undefined: no padding), text the condition. Returns x0 logits [B, L, K].
   torch::Tensor forward(const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& valid,
                         const TextCondition& text);
+  torch::Tensor forward(const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& valid,
+                        const DenoiserContext& context);
+  DenoiserContext prepare(const TextCondition& text);
   const DenoiserConfig& config() const { return config_; }
 
  private:

@@ -10,8 +10,8 @@
 namespace moddm {
 
 torch::Tensor guide(const torch::Tensor& log_p_cond, const torch::Tensor& log_p_uncond, double scale) {
-  auto out = log_p_uncond + scale * (log_p_cond - log_p_uncond);
-  return (out - torch::logsumexp(out, -1, true)).clamp(kLogZero, 0.0);
+  auto out = (log_p_cond - log_p_uncond).mul_(scale).add_(log_p_uncond);
+  return out.sub_(torch::logsumexp(out, -1, true)).clamp_(kLogZero, 0.0);
 }
 
 torch::Tensor truncate(const torch::Tensor& log_probs, double r) {

@@ -98,29 +98,27 @@ torch::Tensor MaskAndReplaceSchedule::posterior(const torch::Tensor& log_x0, con
   if (x_t.sizes() != log_x0.sizes().slice(0, 2))
     throw std::invalid_argument("diffusion posterior: x_t must be [B, L] matching the x0 prediction");
   if ((s >= t).any().item<bool>()) throw std::invalid_argument("diffusion posterior: needs s < t");
-  const auto B = x_t.size(0), L = x_t.size(1);
-  auto is_mask = (x_t == num_codes_).unsqueeze(2);                                     // [B, L, 1]
-  auto same = torch::one_hot(x_t.clamp_max(num_codes_ - 1), num_codes_).to(torch::kBool) & ~is_mask;  // [B, L, K]
+  // Every factor below is one value for all codes but the one x_t holds, so each is a per-row scalar plus a lift
+  // of that single entry (none when x_t is [MASK]): a few passes over [B, L, K] instead of full likelihood tables.
+  auto is_mask = (x_t == num_codes_).unsqueeze(2);                 // [B, L, 1]
+  auto code = x_t.clamp_max(num_codes_ - 1).unsqueeze(2);          // [B, L, 1], the entry x_t lifts
+  // log q(x_t | that code) - log q(x_t | any other code) for a transition.
+  auto lift = [&](const Transition& tr) {
+    return torch::where(is_mask, torch::zeros({1, 1, 1}), torch::logaddexp(tr.log_alpha, tr.log_beta) - tr.log_beta);
+  };
 
-  // log q(x_t | k_0 = i) over the codes i.
-  auto tr0 = transition(torch::zeros_like(t), t);
-  auto stay0 = torch::logaddexp(tr0.log_alpha, tr0.log_beta);
-  auto log_qt = torch::where(same, stay0.expand({B, L, num_codes_}),
-                             torch::where(is_mask, tr0.log_gamma, tr0.log_beta).expand({B, L, num_codes_}));
-  auto q = log_x0.clamp_min(kLogZero) - log_qt;
-  q = q - torch::logsumexp(q, 2, true);
-  auto zero = torch::full({B, L, 1}, kLogZero, q.options());
-  auto pushed = push(torch::cat({q, zero}, 2), torch::zeros_like(s), s);              // [B, L, K+1]
-
-  // log q(x_t | k_s = m) over all states m.
+  // Each k_0 term of Σ q(k_s | x_t, k_0) p̂(k_0) is divided by q(x_t | k_0) (Bayes' rule), normalised over k_0.
+  auto q = log_x0.clamp_min(kLogZero).scatter_add(2, code, -lift(transition(torch::zeros_like(t), t)));
+  // Pushed to step s (q(k_s | k_0)): a code stays with ᾱ_s, becomes each code with β̄_s, [MASK] with γ̄_s.
+  // (Out of place throughout: the training loss differentiates through this.)
+  auto to_s = transition(torch::zeros_like(s), s);
+  auto codes = torch::logaddexp(q + (to_s.log_alpha - torch::logsumexp(q, 2, true)), to_s.log_beta).clamp(kLogZero, 0.0);
+  // Times q(x_t | k_s): a code reaches x_t's code with β (α + β for that code itself) or [MASK] with γ; [MASK]
+  // only stays [MASK].
   auto tr = transition(s, t);
-  auto stay = torch::logaddexp(tr.log_alpha, tr.log_beta);
-  auto to_codes = torch::where(same, stay.expand({B, L, num_codes_}),
-                               torch::where(is_mask, tr.log_gamma, tr.log_beta).expand({B, L, num_codes_}));
-  auto from_mask = torch::where(is_mask, torch::zeros_like(zero), zero);
-  auto lik = torch::cat({to_codes, from_mask}, 2);
-
-  auto out = pushed + lik;
+  codes = (codes + torch::where(is_mask, tr.log_gamma, tr.log_beta)).scatter_add(2, code, lift(tr));
+  auto pushed_mask = torch::logaddexp(torch::full({1, 1, 1}, kLogZero), to_s.log_gamma).clamp(kLogZero, 0.0);
+  auto out = torch::cat({codes, pushed_mask + torch::where(is_mask, 0.0, kLogZero)}, 2);
   return (out - torch::logsumexp(out, 2, true)).clamp(kLogZero, 0.0);
 }
 
@@ -136,9 +134,10 @@ torch::Tensor MaskAndReplaceSchedule::q_sample(const torch::Tensor& x0, const to
 }
 
 torch::Tensor sample_categorical(const torch::Tensor& log_probs, torch::Generator& gen) {
-  auto u = torch::rand(log_probs.sizes(), gen, log_probs.options());
-  auto gumbel = -torch::log(-torch::log(u + 1e-30) + 1e-30);
-  return (log_probs + gumbel).argmax(-1);
+  // Gumbel noise -log(-log(u)), computed in place in the uniform draws.
+  auto noise = torch::rand(log_probs.sizes(), gen, log_probs.options());
+  noise.add_(1e-30).log_().neg_().add_(1e-30).log_().neg_();
+  return noise.add_(log_probs).argmax(-1);
 }
 
 }  // namespace moddm

@@ -343,14 +343,14 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
   }
 
   torch::NoGradGuard no_grad;
-  // Each caption's rows, then the null rows, computed once for all its windows and steps.
-  std::vector<TextCondition> both_of;
+  // Each caption's rows, then the null rows, encoded and projected once for all its windows and steps.
+  std::vector<DenoiserContext> both_of;
   std::vector<bool> unconditional;
   for (const PlannedSegment& segment : result.segments) {
     Encoded encoded = encode_prompt(segment.prompt);
     std::vector<std::vector<int64_t>> ids(size_t(n), encoded.ids);
     ids.resize(size_t(2 * n));
-    both_of.push_back(model_->condition(ids));
+    both_of.push_back(model_->denoiser->prepare(model_->condition(ids)));
     unconditional.push_back(encoded.ids.empty());
     for (WordMapping& m : encoded.mappings) result.word_mappings.push_back(std::move(m));
     result.coverage.push_back(clause_coverage(segment.prompt));
@@ -360,13 +360,10 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
   for (size_t w = 0; w < windows.size(); ++w) {
     const TimelineWindow& window = windows[w];
     const int64_t length = window.end - window.begin;
-    const TextCondition& both = both_of[window.segment];
-    TextCondition cond{both.features.narrow(0, 0, n), both.valid.narrow(0, 0, n)};
-    auto valid = torch::ones({2 * n, length}, torch::kBool);
+    const DenoiserContext& both = both_of[window.segment];
+    const DenoiserContext cond = both.rows(0, n);
     X0Predictor predict = [&](const torch::Tensor& x_t, int64_t t, bool with_null) {
-      const int64_t rows = x_t.size(0);
-      auto step = torch::full({rows}, t, torch::kLong);
-      return model_->forward(x_t, step, valid.narrow(0, 0, rows), with_null ? both : cond);
+      return model_->denoiser->forward(x_t, torch::full({1}, t, torch::kLong), torch::Tensor(), with_null ? both : cond);
     };
     SamplingOptions options = request.sampling;
     options.seed = window_seed(request.sampling.seed, w);

@@ -90,14 +90,21 @@ AttentionImpl::AttentionImpl(int64_t width, int64_t heads, int64_t context_width
 }
 
 torch::Tensor AttentionImpl::forward(const torch::Tensor& x, const torch::Tensor& context, const torch::Tensor& context_valid) {
-  const int64_t B = x.size(0), L = x.size(1), S = context.size(1), D = x.size(2), dh = D / heads_;
+  return attend(x, project(context), context_valid);
+}
+
+KeysValues AttentionImpl::project(const torch::Tensor& context) {
+  const int64_t B = context.size(0), S = context.size(1), dh = query_->options.out_features() / heads_;
+  return {key_(context).view({B, S, heads_, dh}).transpose(1, 2), value_(context).view({B, S, heads_, dh}).transpose(1, 2)};
+}
+
+torch::Tensor AttentionImpl::attend(const torch::Tensor& x, const KeysValues& context, const torch::Tensor& context_valid) {
+  const int64_t B = x.size(0), L = x.size(1), S = context.keys.size(2), D = x.size(2), dh = D / heads_;
   auto q = query_(x).view({B, L, heads_, dh}).transpose(1, 2);
-  auto k = key_(context).view({B, S, heads_, dh}).transpose(1, 2);
-  auto v = value_(context).view({B, S, heads_, dh}).transpose(1, 2);
-  auto scores = torch::matmul(q, k.transpose(-2, -1)) / std::sqrt(double(dh));
-  scores = scores.masked_fill(~context_valid.view({B, 1, 1, S}), -1e9);
+  auto scores = torch::matmul(q, context.keys.transpose(-2, -1)) / std::sqrt(double(dh));
+  if (context_valid.defined()) scores = scores.masked_fill(~context_valid.view({B, 1, 1, S}), -1e9);
   auto att = dropout_(torch::softmax(scores, -1));
-  return out_(torch::matmul(att, v).transpose(1, 2).reshape({B, L, D}));
+  return out_(torch::matmul(att, context.values).transpose(1, 2).reshape({B, L, D}));
 }
 
 torch::nn::Sequential feed_forward(int64_t width, double dropout) {

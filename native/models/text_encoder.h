@@ -39,11 +39,21 @@ TextCondition select_conditions(const TextCondition& base, const TextCondition& 
 // Word-id lists -> ids [B, S] (pad id 0) and valid [B, S], S the longest list cut to max_words.
 std::pair<torch::Tensor, torch::Tensor> pack_word_ids(const std::vector<std::vector<int64_t>>& ids, int64_t max_words);
 
-// Multi-head attention of x [B, L, D] over a context [B, S, C], masked by context_valid [B, S].
+// A context's keys and values, split into heads: [B, heads, S, D / heads] each.
+struct KeysValues {
+  torch::Tensor keys, values;
+  KeysValues rows(int64_t start, int64_t count) const { return {keys.narrow(0, start, count), values.narrow(0, start, count)}; }
+};
+
+// Multi-head attention of x [B, L, D] over a context [B, S, C], masked by context_valid [B, S] (undefined: every
+// position is valid).
 class AttentionImpl : public torch::nn::Module {
  public:
   AttentionImpl(int64_t width, int64_t heads, int64_t context_width, double dropout);
   torch::Tensor forward(const torch::Tensor& x, const torch::Tensor& context, const torch::Tensor& context_valid);
+  // forward() in two parts, so that a context that stays fixed (the text, over all sampling steps) is projected once.
+  KeysValues project(const torch::Tensor& context);
+  torch::Tensor attend(const torch::Tensor& x, const KeysValues& context, const torch::Tensor& context_valid);
 
  private:
   int64_t heads_;

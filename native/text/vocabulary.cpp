@@ -41,6 +41,16 @@ Vocabulary Vocabulary::build(const std::vector<std::string>& captions, int min_c
   return v;
 }
 
+Vocabulary Vocabulary::extended(const std::vector<std::string>& captions, int min_count) const {
+  const Vocabulary fresh = build(captions, min_count);
+  Vocabulary v = *this;
+  // Existing words count their occurrences in these captions from now on (the coverage report's figures).
+  for (int64_t i = 0; i < v.size(); ++i) v.counts_[i] = fresh.count(v.words_[i]);
+  for (int64_t i = 0; i < fresh.size(); ++i)
+    if (!v.contains(fresh.words_[i])) v.add(fresh.words_[i], fresh.counts_[i]);
+  return v;
+}
+
 int64_t Vocabulary::id(const std::string& word) const {
   const auto it = ids_.find(word);
   return it == ids_.end() ? -1 : it->second;

@@ -38,6 +38,9 @@ class Vocabulary {
   // Tokens of the captions seen at least `min_count` times, most frequent first (ties alphabetical), after
   // the four special tokens.
   static Vocabulary build(const std::vector<std::string>& captions, int min_count = 1);
+  // This vocabulary with the words of `captions` it lacks (seen at least min_count times) appended in build()'s
+  // order: every existing word keeps its id, so a model trained on it can be fine-tuned on new captions.
+  Vocabulary extended(const std::vector<std::string>& captions, int min_count = 1) const;
 
   int64_t size() const { return static_cast<int64_t>(words_.size()); }
   int min_count() const { return min_count_; }

@@ -22,6 +22,9 @@ namespace moddm {
 
 namespace {
 
+// MotionDiffusion's word embedding [vocabulary, width], the one tensor that grows with the vocabulary.
+constexpr const char* kWordEmbeddingName = "text_encoder.words.weight";
+
 torch::Tensor string_tensor(const std::string& s) {
   auto t = torch::empty({int64_t(s.size())}, torch::kUInt8);
   std::memcpy(t.data_ptr<uint8_t>(), s.data(), s.size());
@@ -328,6 +331,12 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     config = initial->config();
     config.caption_drop = o.config.caption_drop;
     config.aux_weight = o.config.aux_weight;
+    // Words of the new captions that the initial model lacks get fresh embeddings; the rest keep theirs.
+    const int64_t initial_words = vocabulary.size();
+    vocabulary = vocabulary.extended(caption_texts(train_clips), o.min_word_count);
+    config.text.vocab_size = vocabulary.size();
+    if (vocabulary.size() > initial_words)
+      log(std::to_string(vocabulary.size() - initial_words) + " words added to the vocabulary of " + o.init_from);
     if (config.frames_per_token != fpt)
       throw std::invalid_argument("--init-from " + o.init_from + " was trained on " +
                                   std::to_string(config.frames_per_token) + " frames per token, the VQ-VAE of " +
@@ -367,7 +376,12 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   torch::manual_seed(o.seed);
   MotionDiffusion model(config);
   if (initial) {
-    model_file::assign_module_tensors(*model, model_file::module_tensors(*initial), o.init_from);
+    auto tensors = model_file::module_tensors(*initial);
+    auto& words = tensors.at(kWordEmbeddingName);
+    auto grown = model_file::module_tensors(*model).at(kWordEmbeddingName).detach().clone();
+    grown.narrow(0, 0, words.size(0)).copy_(words);
+    words = grown;
+    model_file::assign_module_tensors(*model, tensors, o.init_from);
     log("initialised from " + o.init_from);
   }
   MaskAndReplaceSchedule schedule(config.denoiser.num_codes, config.denoiser.steps);
