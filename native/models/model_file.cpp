@@ -87,7 +87,8 @@ void save_tensors(const std::string& path, const TensorMap& tensors) {
 }
 
 TensorMap load_tensors(const std::string& path) {
-  if (!fs::exists(path)) throw std::runtime_error("missing weight file " + path);
+  if (!fs::exists(path))
+    throw std::runtime_error("missing weight file " + path + "; copy it beside its manifest, as the training run wrote them");
   TensorMap out;
   try {
     torch::serialize::InputArchive archive;
@@ -151,7 +152,14 @@ void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, 
   TensorMap target = module_tensors(module);
   check_shapes(tensors, target, path);
   torch::NoGradGuard no_grad;
-  for (auto& [name, t] : target) t.copy_(tensors.at(name).to(t.scalar_type()));
+  for (auto& [name, t] : target) {
+    const torch::Tensor& stored = tensors.at(name);
+    // A diverged run saves NaN weights that load silently and generate NaN motion far from the cause.
+    if (stored.is_floating_point() && !torch::isfinite(stored).all().item<bool>())
+      throw std::runtime_error(path + ": tensor '" + name + "' holds NaN or infinite values (a diverged training run " +
+                               "or a damaged file); use an earlier checkpoint or retrain the model");
+    t.copy_(stored.to(t.scalar_type()));
+  }
 }
 
 nlohmann::json tensor_to_json(const torch::Tensor& t) {

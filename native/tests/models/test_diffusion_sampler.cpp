@@ -53,6 +53,53 @@ TEST(DiffusionSampler, OracleDenoiserRecoversTheTokens) {
   }
 }
 
+// The last step samples straight from the x0 prediction, so an oracle that knows x0 recovers it whatever the
+// posterior does. Here the data are independent per position with known marginals π, and the predictor is the
+// exact Bayes p(k_0 | k_t) ∝ π q(k_t | k_0). The reverse process through the posterior then samples the forward
+// chain conditioned on its start, k_T all [MASK] (the chain is Markov, so p(k_s | k_t, k_T) = p(k_s | k_t)): at every
+// visited step t, strided jumps included, k_t follows q(k_t) q(k_T = mask | k_t) / γ̄_T, and k_0 follows π. The
+// schedule replaces heavily (β̄ up to 0.098 per code, jumps of four steps replace up to 0.18 per code) and leaves
+// 40 % unmasked at T, so that the replace terms and the start condition matter.
+TEST(DiffusionSampler, NoisyBayesOracleGivesTheChainsMarginalsAtEveryStridedStep) {
+  constexpr int64_t K4 = 4, T20 = 20, N = 600;
+  MaskAndReplaceSchedule sch(K4, T20, 0.9, 0.01, 0.01, 0.6);
+  torch::manual_seed(5);
+  const auto log_pi = torch::log_softmax(torch::randn({L, K4}) * 1.5, -1).to(torch::kFloat64);  // [L, K]
+  std::vector<std::pair<int64_t, torch::Tensor>> seen;  // (t, x_t)
+  X0Predictor bayes = [&](const torch::Tensor& x_t, int64_t t, bool) {
+    seen.emplace_back(t, x_t.clone());
+    const double a = sch.alpha_bar(t), b = sch.beta_bar(t);
+    // log q(k_t | k_0 = i): a constant over i for a masked k_t, log(β̄ + ᾱ [i = k_t]) for a code.
+    auto same = torch::one_hot(x_t.clamp_max(K4 - 1), K4).to(torch::kFloat64);
+    auto log_q = torch::where((x_t == K4).unsqueeze(2), torch::zeros_like(same), (same * a + b).log());
+    return (log_pi.unsqueeze(0) + log_q).to(torch::kFloat32);
+  };
+  SamplingOptions o;
+  o.guidance = 1.0;
+  o.steps = 5;  // t = 20, 16, 12, 8, 4, then 0
+  o.seed = 3;
+  auto out = sample_tokens(sch, bayes, N, L, o);
+  ASSERT_EQ(seen.size(), 5u);
+  const auto pi = log_pi.exp();
+  auto check = [&](const torch::Tensor& x, const torch::Tensor& expected, const std::string& where) {
+    for (int64_t c = 0; c < expected.size(1); ++c) {
+      auto error = (x == c).to(torch::kFloat64).mean(0) - expected.select(1, c);  // [L]
+      // N = 600 draws per position: 4.5 standard errors at p = 0.5, and 4.4 for the mean over the L positions.
+      EXPECT_LT(error.abs().max().item<double>(), 0.09) << where << ", state " << c;
+      EXPECT_LT(error.mean().abs().item<double>(), 0.03) << where << ", state " << c;
+    }
+  };
+  const double gT = sch.gamma_bar(T20);
+  for (size_t i = 1; i < seen.size(); ++i) {
+    const int64_t t = seen[i].first;
+    const double g = sch.gamma_bar(t), to_mask = 1.0 - (1.0 - gT) / (1.0 - g);  // a code masked by step T
+    auto codes = (pi * sch.alpha_bar(t) + sch.beta_bar(t)) * (to_mask / gT);
+    auto expected = torch::cat({codes, torch::full({L, 1}, g / gT, torch::kFloat64)}, 1);
+    check(seen[i].second, expected, "x_t at t = " + std::to_string(t));
+  }
+  check(out, pi, "x_0");
+}
+
 // A predictor whose answer depends on x_t, the step and the condition, so that sampling is genuinely random.
 struct NoisyPredictor {
   torch::Tensor cond_bias = torch::randn({L, K}), null_bias = torch::randn({L, K}), mix = torch::randn({K + 1, K});

@@ -2,6 +2,7 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <cmath>
 #include <vector>
 
 #include "models/diffusion_loss.h"
@@ -50,20 +51,31 @@ Matrix cumulative(const MaskAndReplaceSchedule& sch, int t) {
   return mask_and_replace(int(sch.num_codes()), sch.alpha_bar(t), sch.beta_bar(t), sch.gamma_bar(t));
 }
 
+// The default schedule replaces almost nothing (β̄ ~ 2.5e-7 at K = 4, below the tolerances), so the replace terms
+// are also checked on one whose uniform-replace mass is large: β̄ reaches 0.098 per code (39 % of all mass) and the
+// one-step β 0.19.
+std::vector<MaskAndReplaceSchedule> schedules_to_check() {
+  return {MaskAndReplaceSchedule(4, 10), MaskAndReplaceSchedule(4, 10, 0.9, 0.01, 0.01, 0.6)};
+}
+
 TEST(MaskAndReplaceSchedule, ClosedFormMatchesProductOfOneStepMatrices) {
-  MaskAndReplaceSchedule sch(4, 10);
-  for (int t = 1; t <= 10; ++t) {
-    Matrix prod = steps_product(sch, 0, t), closed = cumulative(sch, t);
-    for (int i = 0; i <= 4; ++i)
-      for (int j = 0; j <= 4; ++j) EXPECT_NEAR(prod[i][j], closed[i][j], 1e-6) << "t=" << t << " i=" << i << " j=" << j;
+  for (const auto& sch : schedules_to_check()) {
+    for (int t = 1; t <= 10; ++t) {
+      Matrix prod = steps_product(sch, 0, t), closed = cumulative(sch, t);
+      for (int i = 0; i <= 4; ++i)
+        for (int j = 0; j <= 4; ++j)
+          EXPECT_NEAR(prod[i][j], closed[i][j], 1e-6) << "β̄_1=" << sch.beta_bar(1) << " t=" << t << " i=" << i << " j=" << j;
+    }
+    EXPECT_GT(sch.beta(5), 0.0);
   }
+  MaskAndReplaceSchedule sch(4, 10);
   EXPECT_NEAR(sch.alpha_bar(1), 0.99999, 1e-12);
   EXPECT_NEAR(sch.gamma_bar(10), 0.99999, 1e-12);
-  EXPECT_GT(sch.beta(5), 0.0);
+  EXPECT_GT(schedules_to_check()[1].beta_bar(10), 0.09);
+  EXPECT_GT(schedules_to_check()[1].beta(10), 0.15);
 }
 
 TEST(MaskAndReplaceSchedule, PushMatchesExplicitMatrices) {
-  MaskAndReplaceSchedule sch(4, 10);
   // Rows: each state one-hot, plus an arbitrary mixture including mask mass.
   std::vector<std::vector<double>> dists;
   for (int i = 0; i <= 4; ++i) {
@@ -73,37 +85,42 @@ TEST(MaskAndReplaceSchedule, PushMatchesExplicitMatrices) {
   }
   dists.push_back({0.1, 0.2, 0.3, 0.15, 0.25});
   const std::vector<std::pair<int, int>> pairs = {{0, 1}, {0, 7}, {3, 4}, {2, 9}, {0, 10}};
-  for (auto [s, t] : pairs) {
-    Matrix m = steps_product(sch, s, t);
-    auto x = torch::empty({1, int64_t(dists.size()), 5});
-    for (size_t r = 0; r < dists.size(); ++r)
-      for (int i = 0; i < 5; ++i) x[0][r][i] = std::log(std::max(dists[r][i], 1e-35));
-    auto out = sch.push(x.clamp_min(kLogZero), torch::tensor({int64_t(s)}), torch::tensor({int64_t(t)})).exp();
-    for (size_t r = 0; r < dists.size(); ++r)
-      for (int j = 0; j < 5; ++j) {
-        double expected = 0;
-        for (int i = 0; i < 5; ++i) expected += dists[r][i] * m[i][j];
-        EXPECT_NEAR(out[0][r][j].item<double>(), expected, 1e-6) << "s=" << s << " t=" << t << " row=" << r;
-      }
+  for (const auto& sch : schedules_to_check()) {
+    for (auto [s, t] : pairs) {
+      Matrix m = steps_product(sch, s, t);
+      auto x = torch::empty({1, int64_t(dists.size()), 5});
+      for (size_t r = 0; r < dists.size(); ++r)
+        for (int i = 0; i < 5; ++i) x[0][r][i] = std::log(std::max(dists[r][i], 1e-35));
+      auto out = sch.push(x.clamp_min(kLogZero), torch::tensor({int64_t(s)}), torch::tensor({int64_t(t)})).exp();
+      for (size_t r = 0; r < dists.size(); ++r)
+        for (int j = 0; j < 5; ++j) {
+          double expected = 0;
+          for (int i = 0; i < 5; ++i) expected += dists[r][i] * m[i][j];
+          EXPECT_NEAR(out[0][r][j].item<double>(), expected, 1e-6)
+              << "β̄_1=" << sch.beta_bar(1) << " s=" << s << " t=" << t << " row=" << r;
+        }
+    }
   }
 }
 
 TEST(MaskAndReplaceSchedule, PosteriorEqualsBayesOverExplicitMatrices) {
   const int K = 4;
-  MaskAndReplaceSchedule sch(K, 10);
   const std::vector<double> p0 = {0.5, 0.1, 0.3, 0.1};  // x0 prediction over codes
   auto log_x0 = torch::tensor(std::vector<float>(p0.begin(), p0.end())).log().view({1, 1, K}).expand({1, K + 1, K}).contiguous();
   auto x_t = torch::arange(K + 1).view({1, K + 1});  // every state, code and mask, once
-  for (auto [s, t] : std::vector<std::pair<int, int>>{{0, 1}, {4, 5}, {9, 10}, {2, 6}, {0, 8}}) {
-    Matrix qs = cumulative(sch, s), qt = cumulative(sch, t), step = steps_product(sch, s, t);
-    auto post = sch.posterior(log_x0, x_t, torch::tensor({int64_t(s)}), torch::tensor({int64_t(t)})).exp();
-    for (int xt = 0; xt <= K; ++xt) {
-      // Bayes: q(k_s = m | k_t, k_0 = i) = q(m | i) q(k_t | m) / q(k_t | i), mixed over p̂(i).
-      std::vector<double> expected(K + 1, 0.0);
-      for (int i = 0; i < K; ++i)
-        for (int m = 0; m <= K; ++m) expected[m] += p0[i] * qs[i][m] * step[m][xt] / qt[i][xt];
-      for (int m = 0; m <= K; ++m)
-        EXPECT_NEAR(post[0][xt][m].item<double>(), expected[m], 1e-5) << "s=" << s << " t=" << t << " x_t=" << xt << " m=" << m;
+  for (const auto& sch : schedules_to_check()) {
+    for (auto [s, t] : std::vector<std::pair<int, int>>{{0, 1}, {4, 5}, {9, 10}, {2, 6}, {0, 8}}) {
+      Matrix qs = cumulative(sch, s), qt = cumulative(sch, t), step = steps_product(sch, s, t);
+      auto post = sch.posterior(log_x0, x_t, torch::tensor({int64_t(s)}), torch::tensor({int64_t(t)})).exp();
+      for (int xt = 0; xt <= K; ++xt) {
+        // Bayes: q(k_s = m | k_t, k_0 = i) = q(m | i) q(k_t | m) / q(k_t | i), mixed over p̂(i).
+        std::vector<double> expected(K + 1, 0.0);
+        for (int i = 0; i < K; ++i)
+          for (int m = 0; m <= K; ++m) expected[m] += p0[i] * qs[i][m] * step[m][xt] / qt[i][xt];
+        for (int m = 0; m <= K; ++m)
+          EXPECT_NEAR(post[0][xt][m].item<double>(), expected[m], 1e-5)
+              << "β̄_1=" << sch.beta_bar(1) << " s=" << s << " t=" << t << " x_t=" << xt << " m=" << m;
+      }
     }
   }
 }
@@ -167,6 +184,24 @@ TEST(Guidance, ScaleOneIsTheConditionalAndTruncationKeepsTheTop) {
   EXPECT_NEAR(tr[1].item<double>(), 0.3 / 0.8, 1e-5);
   EXPECT_LT(tr[2].item<double>(), 1e-20);
   EXPECT_NEAR(truncate(p, 0.01).exp()[0][0][0].item<double>(), 1.0, 1e-6);
+}
+
+// p̃ ∝ p_u^(1−s) p_c^s at s = 4 on hand-made distributions; the inputs carry arbitrary offsets (unnormalised
+// logits) that only the renormalisation removes, and a class pushed below e^-70 is clamped there.
+TEST(Guidance, ScaleFourIsTheRenormalisedClosedForm) {
+  const std::vector<double> pc = {0.6, 0.3, 0.1, 1e-9}, pu = {0.2, 0.5, 0.2, 0.1};
+  const double s = 4.0;
+  std::vector<double> expected(4);
+  double z = 0;
+  for (int k = 0; k < 4; ++k) z += expected[k] = std::pow(pu[k], 1 - s) * std::pow(pc[k], s);
+  for (double& e : expected) e /= z;
+  EXPECT_NEAR(expected[0], 0.99525, 1e-5);  // 16.2 / (16.2 + 0.0648 + 0.0125 + 1e-33)
+  auto log_c = torch::tensor(std::vector<float>(pc.begin(), pc.end())).log().view({1, 1, 4}) + 3.0f;
+  auto log_u = torch::tensor(std::vector<float>(pu.begin(), pu.end())).log().view({1, 1, 4}) - 2.0f;
+  auto out = guide(log_c, log_u, s).view({4});
+  for (int k = 0; k < 3; ++k) EXPECT_NEAR(out[k].exp().item<double>(), expected[k], 1e-5) << "class " << k;
+  EXPECT_NEAR(out.exp().sum().item<double>(), 1.0, 1e-5);
+  EXPECT_FLOAT_EQ(out[3].item<float>(), float(kLogZero)) << "log p̃ = " << std::log(expected[3]) << " is clamped";
 }
 
 TEST(StepSampler, UniformThenImportanceWeighted) {

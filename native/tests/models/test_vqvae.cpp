@@ -2,6 +2,7 @@
 
 #include <filesystem>
 #include <fstream>
+#include <limits>
 
 #include "models/model_file.h"
 #include "models/quantizer.h"
@@ -138,13 +139,19 @@ TEST(VqVae, ShapesAndStraightThroughGradientsReachEncoder) {
   torch::Tensor x = torch::randn({3, 32, kFeatureDim});
   auto [recon, loss] = model->forward(x);
   EXPECT_EQ(recon.sizes(), x.sizes());
-  loss.total.backward();
+  // The reconstruction term alone: the commitment term reaches the encoder without straight-through.
+  loss.reconstruction.backward();
   bool encoder_grad = false;
   for (const auto& p : model->named_parameters())
     if (p.key().rfind("encoder.0.", 0) == 0 && p.value().grad().defined() &&
         p.value().grad().abs().sum().item<double>() > 0)
       encoder_grad = true;
   EXPECT_TRUE(encoder_grad) << "the reconstruction loss must reach the first encoder layer";
+  // Straight-through: the quantiser passes the gradient of its output to its input unchanged.
+  auto latent = torch::randn({2, 8, 5}, torch::requires_grad());
+  auto upstream = torch::randn({2, 8, 5});
+  (model->quantizer()->forward(latent).quantized * upstream).sum().backward();
+  EXPECT_TRUE(torch::allclose(latent.grad(), upstream));
   model->eval();
   EXPECT_EQ(model->encode(x).sizes(), (std::vector<int64_t>{3, 8}));
   EXPECT_THROW(model->encode(torch::randn({1, 30, kFeatureDim})), std::invalid_argument);
@@ -416,8 +423,19 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
   for (size_t i = 0; i < garbage.size(); i += 7) garbage[i] = static_cast<char>(garbage[i] ^ 0x5a);
   std::ofstream(weights, std::ios::binary | std::ios::trunc) << garbage;
   EXPECT_NE(load_error().find("truncated or corrupt"), std::string::npos) << load_error();
+  // Every message names the file it is about.
+  EXPECT_NE(load_error().find(weights.string()), std::string::npos) << load_error();
+  {
+    VqVae nan_model = initialised_model(tiny_config());
+    torch::NoGradGuard g;
+    nan_model->named_parameters()["encoder.0.weight"][0][0][0] = std::numeric_limits<float>::quiet_NaN();
+    save_vqvae(dir.string(), nan_model, stats(0), stats(1), {});
+  }
+  EXPECT_NE(load_error().find("encoder.0.weight' holds NaN"), std::string::npos) << load_error();
+  EXPECT_NE(load_error().find(weights.string()), std::string::npos) << load_error();
   fs::remove(weights);
   EXPECT_NE(load_error().find("missing weight file"), std::string::npos) << load_error();
+  EXPECT_NE(load_error().find(weights.string()), std::string::npos) << load_error();
   fs::remove_all(dir);
   EXPECT_NE(load_error().find("no model manifest"), std::string::npos) << load_error();
 }
