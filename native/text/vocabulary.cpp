@@ -42,12 +42,13 @@ Vocabulary Vocabulary::build(const std::vector<std::string>& captions, int min_c
 }
 
 Vocabulary Vocabulary::extended(const std::vector<std::string>& captions, int min_count) const {
-  const Vocabulary fresh = build(captions, min_count);
+  if (min_count < 1) throw std::invalid_argument("vocabulary min_count must be >= 1, got " + std::to_string(min_count));
+  const Vocabulary fresh = build(captions, 1);
   Vocabulary v = *this;
-  // Existing words count their occurrences in these captions from now on (the coverage report's figures).
+  // Existing words count their occurrences in these captions from now on, however rare.
   for (int64_t i = 0; i < v.size(); ++i) v.counts_[i] = fresh.count(v.words_[i]);
   for (int64_t i = 0; i < fresh.size(); ++i)
-    if (!v.contains(fresh.words_[i])) v.add(fresh.words_[i], fresh.counts_[i]);
+    if (fresh.counts_[i] >= min_count && !v.contains(fresh.words_[i])) v.add(fresh.words_[i], fresh.counts_[i]);
   return v;
 }
 

@@ -41,6 +41,20 @@ TEST(Vocabulary, BuildsWithSpecialTokensCountsAndMinCount) {
   EXPECT_THROW(Vocabulary::build({"a"}, 0), std::invalid_argument);
 }
 
+TEST(Vocabulary, ExtendedKeepsEveryIdAndAppendsTheNewWords) {
+  const Vocabulary base = Vocabulary::build({"a person walks", "a person runs", "a man walks"}, 1);
+  const Vocabulary grown = base.extended({"a person jumps", "a person jumps high", "a person walks", "a cat"}, 2);
+  for (int64_t id = 0; id < base.size(); ++id) EXPECT_EQ(grown.word(id), base.word(id)) << id;
+  // "jumps" (2 captions) is added; "high" and "cat" (1 each) are below min_count.
+  ASSERT_EQ(grown.size(), base.size() + 1);
+  EXPECT_EQ(grown.word(base.size()), "jumps");
+  EXPECT_FALSE(grown.contains("cat"));
+  // Counts are those of the new captions, kept words included.
+  EXPECT_EQ(grown.count("jumps"), 2);
+  EXPECT_EQ(grown.count("walks"), 1);
+  EXPECT_EQ(grown.count("runs"), 0);
+}
+
 TEST(Vocabulary, JsonRoundTrip) {
   const Vocabulary v = motion_vocabulary();
   const nlohmann::json j = nlohmann::json::parse(v.to_json().dump());
