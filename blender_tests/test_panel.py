@@ -168,6 +168,9 @@ class Recorder:
         rna = data.bl_rna.properties[name]
         self.log.append(("prop", rna, rna.name if text is None else text, self.use_property_split))
 
+    def prop_search(self, data, name, _search_data, _search_name, text=None, **_kwargs):
+        self.prop(data, name, text, **_kwargs)
+
     def label(self, text="", **_kwargs):
         self.log.append(("label", None, text, False))
 
@@ -191,7 +194,8 @@ def test_labels_fit_sidebar():
     try:
         job_running.first_step = (time.perf_counter(), 0)
         job_running.done_steps, job_running.total_steps = 12, 50
-        for cls in (panel.MODDM_PT_generate, panel.MODDM_PT_segments, panel.MODDM_PT_edit):
+        bpy.ops.moddm.bone_map_edit()  # the bone map drawn with its fields
+        for cls in (panel.MODDM_PT_generate, panel.MODDM_PT_segments, panel.MODDM_PT_edit, panel.MODDM_PT_rig):
             cls.draw(type("Panel", (), {"layout": Recorder(log)})(), bpy.context)
     finally:
         _wait(lambda: not job_running.thread.is_alive())

@@ -92,6 +92,18 @@ GAME = _sides({
     "UpperLeg.{s}": ("{s}_hip", "{s}_knee", "Hips"), "LowerLeg.{s}": ("{s}_knee", "{s}_ankle", "UpperLeg.{s}"),
     "Foot.{s}": ("{s}_ankle", "{s}_foot", "LowerLeg.{s}"), "Toe.{s}": ("{s}_foot", "{s}_toe_tip", "Foot.{s}"),
 }, "L", "R")
+VRM = _sides({
+    "Root": (None, None, None), "J_Bip_C_Hips": ("pelvis", "spine1", "Root"),
+    "J_Bip_C_Spine": ("spine1", "spine2", "J_Bip_C_Hips"), "J_Bip_C_Chest": ("spine2", "spine3", "J_Bip_C_Spine"),
+    "J_Bip_C_UpperChest": ("spine3", "neck", "J_Bip_C_Chest"), "J_Bip_C_Neck": ("neck", "head", "J_Bip_C_UpperChest"),
+    "J_Bip_C_Head": ("head", "head_top", "J_Bip_C_Neck"),
+    "J_Bip_{s}_Shoulder": ("{s}_collar", "{s}_shoulder", "J_Bip_C_UpperChest"),
+    "J_Bip_{s}_UpperArm": ("{s}_shoulder", "{s}_elbow", "J_Bip_{s}_Shoulder"),
+    "J_Bip_{s}_LowerArm": ("{s}_elbow", "{s}_wrist", "J_Bip_{s}_UpperArm"),
+    "J_Bip_{s}_Hand": ("{s}_wrist", "{s}_hand_tip", "J_Bip_{s}_LowerArm"),
+    "J_Bip_{s}_UpperLeg": ("{s}_hip", "{s}_knee", "J_Bip_C_Hips"), "J_Bip_{s}_LowerLeg": ("{s}_knee", "{s}_ankle", "J_Bip_{s}_UpperLeg"),
+    "J_Bip_{s}_Foot": ("{s}_ankle", "{s}_foot", "J_Bip_{s}_LowerLeg"), "J_Bip_{s}_ToeBase": ("{s}_foot", "{s}_toe_tip", "J_Bip_{s}_Foot"),
+}, "L", "R")
 
 
 def build_rig(name, table, prefix="", size=1.0, units=1.0, scale=1.0, rotation=(0.0, 0.0, 0.0),
@@ -150,6 +162,23 @@ def rigify_metarig():
     return obj
 
 
+def rigify_generated():
+    """The rig Rigify generates from its human metarig (DEF- bones following FK and IK controls)."""
+    metarig = rigify_metarig()
+    assert bpy.ops.pose.rigify_generate() == {'FINISHED'}
+    obj = metarig.data.rigify_target_rig
+    bpy.data.objects.remove(metarig)
+    obj["units"] = 1.0
+    return obj
+
+
+def deform_bones(obj):
+    """A generated Rigify rig's DEF- bone for each joint, what its mesh follows."""
+    from moddm.retarget import presets
+    names = presets()["RIGIFY"]["joints"]
+    return {J[joint]: next(b for b in bones if b.startswith("DEF-")) for joint, bones in names.items()}
+
+
 RIGS = {
     "mixamo": lambda: build_rig("mixamo", MIXAMO, prefix="mixamorig:", size=1.05, scale=0.01, units=1.0,
                                 rotation=(np.pi / 2, 0.0, 0.0)),
@@ -157,6 +186,8 @@ RIGS = {
     "metarig": lambda: build_rig("metarig", METARIG, size=0.9, a_pose=True, location=(0.4, 0.3, 0.0)),
     "game": lambda: build_rig("game", GAME, size=1.3, location=(0.0, 0.0, 0.25)),
     "rigify metarig": rigify_metarig,
+    "rigify generated": rigify_generated,
+    "vrm": lambda: build_rig("vrm", VRM, size=0.85, location=(-0.6, 0.2, 0.0)),
 }
 
 _features = {}
@@ -201,8 +232,9 @@ CHAIN_BONES = [(J[a], J[b]) for a, b in (
     ("right_collar", "right_shoulder"), ("right_shoulder", "right_elbow"), ("right_elbow", "right_wrist"))]
 
 
-def measure(rig, foot_contacts):
-    """Keys the generated walk onto a freshly built rig; returns a dict of figures."""
+def measure(rig, foot_contacts, measured=None):
+    """Keys the generated walk onto a freshly built rig; returns a dict of figures. measured(obj): the bones
+    measured per joint, if not the mapped ones."""
     obj = RIGS[rig]()
     features = generated()
     binding = RigBinding(obj, 'AUTO')
@@ -212,7 +244,7 @@ def measure(rig, foot_contacts):
     target = native.to_blender(joints)
     contact = np.asarray(features)[:, native.feature_slice("foot_contact")] > 0.5
     frames = len(joints)
-    mapped = {j: n for j, n in binding.mapping.items()}
+    mapped = measured(obj) if measured else dict(binding.mapping)
     feet = {side: [b.name for b in foot_bones(obj, obj.data.bones[mapped[J[f"{side}_ankle"]]])]
             for side in ("left", "right")}
     floor = min(rest_points(obj, names)[:, 2].min() for names in feet.values())
@@ -229,7 +261,7 @@ def measure(rig, foot_contacts):
         planted = [side for side, channels in (("left", (0, 1)), ("right", (2, 3))) if contact[k, list(channels)].any()]
         if planted:
             lowest.append(min(pose_points(obj, feet[side])[:, 2].min() for side in planted) - floor)
-        rotations = {n: obj.pose.bones[n].matrix.to_quaternion() for n in mapped.values()}
+        rotations = {n: obj.pose.bones[n].matrix.to_quaternion() for n in binding.mapping.values()}
         if previous is not None:
             turns.append(max(np.degrees(min(a, 2 * np.pi - a)) for a in
                              (previous[n].rotation_difference(q).angle for n, q in rotations.items())))
@@ -314,25 +346,172 @@ def test_shape_maps_known_rigs_too():
         bpy.data.objects.remove(obj)
 
 
-def refusal(obj, accepted):
-    """The message binding obj under AUTO is refused with; `accepted` is the failure if it is not."""
+def refusal(obj, accepted, preset='AUTO'):
+    """The message binding obj under a preset is refused with; `accepted` is the failure if it is not."""
     try:
-        RigBinding(obj, 'AUTO')
+        RigBinding(obj, preset)
     except generation.ModdmError as error:
         print(f"  {error}")
         return str(error)
     raise AssertionError(accepted)
 
 
-def test_rigify_metarig_and_generated_rig():
-    """Rigify's human metarig takes the motion like the other rigs; the rig Rigify generates from it, whose DEF- bones
-    follow its controls through constraints, is refused with a message saying why, not keyed to no effect."""
+def test_rigify_metarig():
+    """Rigify's human metarig takes the motion like the other rigs."""
     check(measure("rigify metarig", False), False)
-    metarig = bpy.context.view_layer.objects.active
-    assert bpy.ops.pose.rigify_generate() == {'FINISHED'}
-    generated = next(o for o in bpy.data.objects if o.type == 'ARMATURE' and o is not metarig and "DEF-spine" in o.data.bones)
-    message = refusal(generated, "a generated Rigify rig's constrained DEF- bones were accepted")
-    assert "follow other bones through constraints" in message and "DEF-" in message and "metarig" in message
+
+
+def test_rigify_generated_rig():
+    """The rig Rigify generates from its metarig is keyed on its FK controls, its IK/FK switches keyed to FK on the
+    new action; its DEF- bones (what the mesh follows) take the motion's directions, collar -> shoulder included."""
+    out = measure("rigify generated", False, deform_bones)
+    binding = out["binding"]
+    assert binding.preset == "RIGIFY_GENERATED", binding.preset
+    assert binding.mapping[J["left_shoulder"]] == "upper_arm_fk.L" and binding.mapping[0] == "torso"
+    assert binding.followers == ["spine_fk"]
+    obj = binding.object
+    action = obj.animation_data.action
+    switches = {c.data_path: c.keyframe_points[0].co[1] for c in action.fcurves if c.data_path.endswith('"]')}
+    for limb in ("upper_arm_parent.L", "upper_arm_parent.R", "thigh_parent.L", "thigh_parent.R"):
+        assert switches[f'pose.bones["{limb}"]["IK_FK"]'] == 1.0, switches
+        assert obj.pose.bones[limb]["IK_FK"] == 1.0
+    check(out, False)
+    assert out["mean"] < 1.5, out
+    # Choosing the DEF- names is refused, with the preset to use.
+    message = refusal(obj, "a generated Rigify rig's constrained DEF- bones were accepted", 'RIGIFY')
+    assert "follow other bones through constraints" in message and "Rigify (generated rig)" in message
+    cleaned = measure("rigify generated", True, deform_bones)
+    check(cleaned, True)
+
+
+def test_vrm_names():
+    """A VRoid/VRM avatar's J_Bip_* bones map by the VRM preset and take the motion like the other rigs."""
+    out = measure("vrm", False)
+    assert out["binding"].preset == "VRM" and not out["binding"].unmapped, out["binding"].report()
+    check(out, False)
+
+
+def test_presets_from_the_module():
+    """The add-on's presets are the native ones (native/data/presets), not a copy of its own."""
+    from moddm import retarget
+    table = retarget.presets()
+    for key in ("REFERENCE", "MIXAMO", "RIGIFY", "RIGIFY_GENERATED", "UNREAL", "VRM"):
+        assert key in table, sorted(table)
+    assert table["VRM"]["joints"]["left_hip"][0] == "J_Bip_L_UpperLeg"
+    assert not os.path.exists(os.path.join(os.path.dirname(retarget.__file__), "presets"))
+    ids = [item[0] for item in retarget.preset_items()]
+    assert ids[0] == 'AUTO' and 'SHAPE' in ids and 'USER' in ids and 'RIGIFY_GENERATED' in ids
+
+
+def _preset_error(tmp, text):
+    from moddm.retarget import read_preset
+    path = os.path.join(tmp, "preset.json")
+    with open(path, "w") as f:
+        f.write(text)
+    try:
+        read_preset(path)
+    except generation.ModdmError as error:
+        print(f"  {error}")
+        return str(error)
+    raise AssertionError(f"accepted: {text}")
+
+
+def test_user_preset_validated():
+    """A user's preset file is read by the native reader, its mistakes named."""
+    import tempfile
+    from moddm.retarget import read_preset
+    with tempfile.TemporaryDirectory() as tmp:
+        assert "unknown joint 'hipz'" in _preset_error(tmp, '{"joints": {"hipz": {"joints": ["Hips"]}}}')
+        assert "pelvis" in _preset_error(tmp, '{"joints": {"hipz": {"joints": ["Hips"]}}}')  # lists the joints
+        assert "joints.pelvis.joints must be a list of names" in _preset_error(tmp, '{"joints": {"pelvis": {"joints": "Hips"}}}')
+        assert "unknown key 'jionts'" in _preset_error(tmp, '{"jionts": {}}')
+        assert "not valid JSON" in _preset_error(tmp, '{"joints": {"pelvis": ')
+        assert ".t must be a number" in _preset_error(tmp, '{"joints": {"spine2": {"between": ["spine1", "spine3"]}}}')
+        assert "turns_with" in _preset_error(tmp, '{"joints": {"pelvis": {"joints": ["a"]}}, "followers": [{"bone": "b", "turns_with": "tail"}]}')
+        try:
+            read_preset(os.path.join(tmp, "missing.json"))
+            raise AssertionError("a missing file was read")
+        except generation.ModdmError as error:
+            assert "cannot read the rig preset file" in str(error), error
+        # A valid file maps the rig through the panel's 'Own preset file'.
+        from moddm.operators import binding_for
+        obj = RIGS["game"]()
+        path = os.path.join(tmp, "game.json")
+        with open(path, "w") as f:
+            f.write('{"label": "Game", "joints": {' + ", ".join(
+                f'"{joint}": {{"joints": ["{bone}"]}}' for joint, bone in (
+                    ("pelvis", "Hips"), ("spine1", "Abdomen"), ("spine3", "Torso"), ("neck", "Neck"), ("head", "Head"),
+                    ("left_hip", "UpperLeg.L"), ("left_knee", "LowerLeg.L"), ("left_ankle", "Foot.L"),
+                    ("right_hip", "UpperLeg.R"), ("right_knee", "LowerLeg.R"), ("right_ankle", "Foot.R"))) + '}}')
+        settings = bpy.context.scene.moddm
+        settings.user_preset, settings.rig_preset = path, 'USER'
+        binding = binding_for(obj, settings)
+        settings.rig_preset = 'AUTO'
+        assert binding.preset == path and binding.mapping[J["left_knee"]] == "LowerLeg.L", binding.report()
+        assert "left_wrist" in binding.unmapped
+
+
+def test_bone_map_override_saved_as_preset():
+    """A bone the preset misses is picked in the panel's bone map (kept on the rig) and saved as a preset, which
+    then maps the rig alone."""
+    import tempfile
+    from moddm.operators import binding_for
+    obj = RIGS["vrm"]()
+    obj.data.bones["J_Bip_L_Hand"].name = "HandL_custom"
+    settings = bpy.context.scene.moddm
+    settings.target, settings.rig_preset = obj, 'VRM'
+    assert binding_for(obj, settings).unmapped == ["left_wrist"]
+    assert bpy.ops.moddm.bone_map_edit() == {'FINISHED'} and len(obj.moddm_bones) == skeleton.count
+    next(item for item in obj.moddm_bones if item.joint == "left_wrist").bone = "HandL_custom"
+    binding = binding_for(obj, settings)
+    assert not binding.unmapped and binding.mapping[J["left_wrist"]] == "HandL_custom"
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "my_avatar.json")
+        assert bpy.ops.moddm.save_rig_preset(filepath=path) == {'FINISHED'}
+        assert settings.rig_preset == 'USER' and settings.user_preset == path
+        assert bpy.ops.moddm.bone_map_clear() == {'FINISHED'} and not len(obj.moddm_bones)
+        again = binding_for(obj, settings)
+        assert again.mapping == binding.mapping, (again.mapping, binding.mapping)
+    settings.rig_preset, settings.target = 'AUTO', None
+
+
+def _curves(action):
+    return {(c.data_path, c.array_index): [tuple(p.co) for p in c.keyframe_points] for c in action.fcurves}
+
+
+def test_retarget_action():
+    """A Mixamo character's action is put onto a VRM avatar as a new action, the source left untouched: the avatar's
+    bones point where the character's do, frame by frame."""
+    source, target = RIGS["mixamo"](), RIGS["vrm"]()
+    scene = bpy.context.scene
+    generation.apply_features(scene, RigBinding(source, 'AUTO'), generated(), PROMPT, False)
+    clip = source.animation_data.action
+    before = _curves(clip)
+    settings = scene.moddm
+    settings.target, settings.retarget_source = target, source
+    assert bpy.ops.moddm.retarget_action() == {'FINISHED'}
+    assert source.animation_data.action == clip and _curves(clip) == before
+    action = target.animation_data.action
+    assert action is not None and action != clip and action.name.startswith(clip.name), action
+    assert readback_frames(action) == readback_frames(clip)
+    from moddm.operators import binding_for
+    a, b = binding_for(source, settings, 'AUTO'), binding_for(target, settings, 'AUTO')
+    errors = []
+    first, last = readback_frames(clip)
+    for frame in range(first, last + 1, 3):
+        scene.frame_set(frame)
+        heads = [{j: np.array(o.matrix_world @ o.pose.bones[n].head) for j, n in m.mapping.items()}
+                 for o, m in ((source, a), (target, b))]
+        for j, c in CHAIN_BONES:
+            errors.append(angle(heads[0][c] - heads[0][j], heads[1][c] - heads[1][j]))
+    print(f"  retargeted Mixamo -> VRM: directions mean {np.mean(errors):.2f} deg, p95 {np.percentile(errors, 95):.2f}")
+    assert np.mean(errors) < 3.0 and np.percentile(errors, 95) < 10.0
+    settings.target = settings.retarget_source = None
+
+
+def readback_frames(action):
+    from moddm.readback import action_frames
+    return action_frames(action)
 
 
 def test_unmappable_rig_message():
@@ -357,8 +536,11 @@ def test_unmappable_rig_message():
 suite = Suite("test_retarget")
 suite.run(test_unmappable_rig_message)
 suite.run(test_shape_maps_known_rigs_too)
-for test in (test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs,
-             test_game_rig_mapped_by_shape, test_rigify_metarig_and_generated_rig):
+suite.run(test_presets_from_the_module)
+suite.run(test_user_preset_validated)
+suite.run(test_bone_map_override_saved_as_preset)
+for test in (test_vrm_names, test_retarget_action, test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs,
+             test_game_rig_mapped_by_shape, test_rigify_metarig, test_rigify_generated_rig):
     if have_generator():
         suite.run(test)
     else:

@@ -28,8 +28,8 @@ def solve(binding, joints, contacts=None, feet_on_floor=False, pin_feet=False):
     locations (T, 3) per located joint. A rig other than an exact one stands where it was at rest, its planted
     feet (contacts, else the lower foot) on its own floor (the lowest point of its feet at rest); feet_on_floor:
     frame by frame (the foot cleanup's pelvis height), not only on average; pin_feet: hold planted feet first
-    (the cleanup's foot IK). Sets binding.offset (the world offset of the keyed motion) and binding.joints (the
-    joints as posed)."""
+    (the cleanup's foot IK). Sets binding.offset (the world offset of the keyed motion), binding.joints (the
+    joints as posed) and binding.follower_rotations ({bone name: (T, 4)} of the preset's followers)."""
     joints = np.ascontiguousarray(joints, dtype=np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (binding.skeleton.count, 3) or joints.shape[0] < 1:
         raise ModdmError(f"joint positions must have shape (frames, {binding.skeleton.count}, 3), got {joints.shape}")
@@ -42,6 +42,7 @@ def solve(binding, joints, contacts=None, feet_on_floor=False, pin_feet=False):
         raise ModdmError(f"pose solve failed: {error}") from None
     binding.offset = np.array(pose["offset"])
     binding.joints = pose["joints"]
+    binding.follower_rotations = dict(zip(binding.followers, pose["follower_rotations"]))
     rotations = {j: q for j, q in zip(binding.bone_joints, pose["rotations"])}
     locations = {j: v for j, v in zip(binding.bone_joints, pose["locations"]) if v is not None}
     return rotations, locations
@@ -89,9 +90,9 @@ def write_curve(curve, frames, values):
     curve.update()
 
 
-def write_pose(obj, name, frames, rotations, locations):
+def write_pose(obj, name, frames, rotations, locations, properties=()):
     """One new action keying rotation_quaternion ({bone name: (T, 4)}) and location ({bone name: (T, 3)})
-    on the given frames."""
+    on the given frames, and properties ((bone name, custom property, value)) held from the first frame."""
     action, new_fcurve = new_action(obj, name)
     for bone_name, quaternions in rotations.items():
         obj.pose.bones[bone_name].rotation_mode = 'QUATERNION'
@@ -102,6 +103,8 @@ def write_pose(obj, name, frames, rotations, locations):
         path = f'pose.bones["{bone_name}"].location'
         for i in range(3):
             write_curve(new_fcurve(path, i, bone_name), frames, values[:, i])
+    for bone_name, prop, value in properties:
+        write_curve(new_fcurve(f'pose.bones["{bone_name}"]["{prop}"]', 0, bone_name), frames[:1], [value])
     return action
 
 
@@ -123,8 +126,9 @@ def key_joints(scene, binding, joints, name, source_fps, frame_start=1, match_sc
         joints = resample(joints, source_fps, scene_fps)
     rotations, locations = solve(binding, joints, contacts, feet_on_floor, pin_feet)
     frames = frame_start + np.arange(joints.shape[0], dtype=np.float64)
-    action = write_pose(binding.object, name, frames, {binding.mapping[j]: q for j, q in rotations.items()},
-                        {binding.mapping[j]: v for j, v in locations.items()})
+    action = write_pose(binding.object, name, frames,
+                        dict({binding.mapping[j]: q for j, q in rotations.items()}, **binding.follower_rotations),
+                        {binding.mapping[j]: v for j, v in locations.items()}, binding.properties)
     action["moddm_offset"] = [float(v) for v in binding.offset]
     scene.frame_start, scene.frame_end = frame_start, frame_start + joints.shape[0] - 1
     return action

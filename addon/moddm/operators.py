@@ -1,20 +1,38 @@
 """Thin operators: gather settings, call generation/armature functions, report."""
+import json
 import time
 
 import bpy
+from bpy_extras.io_utils import ExportHelper
 from mathutils import Vector
 
 from . import editing, generation, job, keying, native, preferences, properties, readback
 from .armature import create_reference_armature
 from .native import ModdmError
-from .retarget import RigBinding
+from .retarget import RigBinding, find_mapping, presets, read_preset
+
+
+def panel_preset(settings):
+    """The panel's 'Bone names' choice: a preset id, or the user's file read and validated."""
+    return read_preset(bpy.path.abspath(settings.user_preset)) if settings.rig_preset == 'USER' else settings.rig_preset
+
+
+def overrides(obj):
+    """{joint name: bone name} the user chose in the panel's bone map of obj."""
+    return {item.joint: item.bone for item in obj.moddm_bones if item.bone}
+
+
+def binding_for(obj, settings, preset=None):
+    """obj bound with the panel's preset (or `preset`) and the user's bone choices on it."""
+    chosen = overrides(obj) if obj is not None and obj.type == 'ARMATURE' else None
+    return RigBinding(obj, panel_preset(settings) if preset is None else preset, chosen)
 
 
 def _target(context, settings):
     obj = settings.target or context.active_object
     if obj is None:
         raise ModdmError("no target: pick an armature in the moddm panel or create the reference armature")
-    return RigBinding(obj, settings.rig_preset)
+    return binding_for(obj, settings)
 
 
 def _segments(settings):
@@ -195,7 +213,7 @@ class _EditOperator(_BackgroundGeneration):
         obj = bpy.data.objects.get(rig_name)
         if obj is None:
             raise ModdmError(f"armature '{rig_name}' was removed while generating")
-        binding = RigBinding(obj, settings.rig_preset)
+        binding = binding_for(obj, settings)
         features, plan = result
         label = " ".join(request.label.split())[:60 - len(self.suffix)]
         actions = []
@@ -355,6 +373,127 @@ class MODDM_OT_create_reference_armature(bpy.types.Operator):
         return {'FINISHED'}
 
 
+def _report_errors(operator, run):
+    try:
+        message = run()
+    except ModdmError as error:
+        operator.report({'ERROR'}, str(error))
+        return {'CANCELLED'}
+    operator.report({'INFO'}, message)
+    return {'FINISHED'}
+
+
+def _target_armature(context):
+    obj = context.scene.moddm.target or context.active_object
+    if obj is None or obj.type != 'ARMATURE':
+        raise ModdmError("pick the target armature in the moddm panel (or select one)")
+    return obj
+
+
+class MODDM_OT_retarget_action(bpy.types.Operator):
+    """Put the 'From' rig's current action onto the target rig as a new action, over the same frames; the source
+    rig and its action are not changed"""
+    bl_idname = "moddm.retarget_action"
+    bl_label = "Retarget action"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        def run():
+            settings = context.scene.moddm
+            target = _target_armature(context)
+            source = settings.retarget_source
+            if source is None or source is target:
+                raise ModdmError("pick the rig to copy from under 'From' (another armature with an action)")
+            readback.current_action(source)
+            # The source maps by its own names (or its bone map); the panel's preset is the target's.
+            target_binding = binding_for(target, settings)
+            action = readback.retarget(context.scene, binding_for(source, settings, 'AUTO'), target_binding)
+            return f"action '{action.name}' on '{target.name}'; {target_binding.report()}"
+        return _report_errors(self, run)
+
+
+class MODDM_OT_bone_map_edit(bpy.types.Operator):
+    """List the target rig's joints so each can be given another bone (kept on the rig)"""
+    bl_idname = "moddm.bone_map_edit"
+    bl_label = "Edit bone map"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        def run():
+            obj = _target_armature(context)
+            chosen = overrides(obj)
+            obj.moddm_bones.clear()
+            for joint in native.Skeleton().joint_names:
+                item = obj.moddm_bones.add()
+                item.joint, item.bone = joint, chosen.get(joint, "")
+            return f"bone map of '{obj.name}': pick a bone for any joint to override the preset"
+        return _report_errors(self, run)
+
+
+class MODDM_OT_bone_map_clear(bpy.types.Operator):
+    """Forget the bones chosen by hand on the target rig: the preset maps it again"""
+    bl_idname = "moddm.bone_map_clear"
+    bl_label = "Clear bone map"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        def run():
+            obj = _target_armature(context)
+            obj.moddm_bones.clear()
+            return f"bone map of '{obj.name}' cleared"
+        return _report_errors(self, run)
+
+
+def preset_json(binding, label):
+    """The bound rig's joint -> bone map as a preset (the schema of native/data/presets), with the followers and
+    properties of the preset it started from."""
+    base = presets().get(binding.preset, {})
+    spec = {"label": label, "description": f"Bone map of '{binding.object.name}', saved from the moddm panel",
+            "joints": {binding.skeleton.joint_names[j]: {"joints": [bone]} for j, bone in sorted(binding.mapping.items())}}
+    for key in ("followers", "properties"):
+        if base.get(key):
+            spec[key] = base[key]
+    return spec
+
+
+class MODDM_OT_save_rig_preset(bpy.types.Operator, ExportHelper):
+    """Save the target rig's bone map (the preset's choices with yours) as a preset file, and use it"""
+    bl_idname = "moddm.save_rig_preset"
+    bl_label = "Save as preset"
+    filename_ext = ".json"
+    filter_glob: bpy.props.StringProperty(default="*.json", options={'HIDDEN'})
+
+    def execute(self, context):
+        def run():
+            settings = context.scene.moddm
+            binding = binding_for(_target_armature(context), settings)
+            text = json.dumps(preset_json(binding, bpy.path.display_name_from_filepath(self.filepath)), indent=2)
+            with open(self.filepath, "w", encoding="utf-8") as f:
+                f.write(text + "\n")
+            read_preset(self.filepath)  # what the panel will read back
+            settings.user_preset, settings.rig_preset = self.filepath, 'USER'
+            return f"saved {len(binding.mapping)} joints to {self.filepath}; 'Bone names' now uses it"
+        return _report_errors(self, run)
+
+
+class MODDM_OT_check_rig_preset(bpy.types.Operator):
+    """Read the chosen preset file and say whether it is valid and what it maps on the target rig"""
+    bl_idname = "moddm.check_rig_preset"
+    bl_label = "Check preset file"
+
+    def execute(self, context):
+        def run():
+            settings = context.scene.moddm
+            preset = read_preset(bpy.path.abspath(settings.user_preset))
+            obj = settings.target or context.active_object
+            if obj is None or obj.type != 'ARMATURE':
+                return f"preset '{preset['label']}' is valid ({len(preset['joints'])} joints named)"
+            mapping, _, unmapped = find_mapping(obj.data.bones.keys(), preset, native.Skeleton())
+            return (f"preset '{preset['label']}' is valid: {len(mapping)} joints found on '{obj.name}'" +
+                    (f"; not found: {', '.join(unmapped)}" if unmapped else ""))
+        return _report_errors(self, run)
+
+
 _NO_VOLUME = {'CAMERA', 'LIGHT', 'EMPTY', 'SPEAKER', 'LIGHT_PROBE'}
 
 
@@ -389,4 +528,5 @@ def _window_region(area):
 
 
 classes = (MODDM_OT_generate, MODDM_OT_continue_action, MODDM_OT_fill_gap, MODDM_OT_regenerate_range,
-           MODDM_OT_segment_add, MODDM_OT_segment_remove, MODDM_OT_create_reference_armature)
+           MODDM_OT_segment_add, MODDM_OT_segment_remove, MODDM_OT_create_reference_armature, MODDM_OT_retarget_action,
+           MODDM_OT_bone_map_edit, MODDM_OT_bone_map_clear, MODDM_OT_save_rig_preset, MODDM_OT_check_rig_preset)

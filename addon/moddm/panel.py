@@ -1,7 +1,8 @@
 """The moddm tab in the 3D view's sidebar: generation, the segment list, and editing the motion on the rig."""
 import bpy
 
-from . import generation, job, preferences, properties, readback
+from . import generation, job, native, operators, preferences, properties, readback
+from .native import ModdmError
 
 
 def _model_dir(context):
@@ -93,6 +94,10 @@ class MODDM_PT_generate(bpy.types.Panel):
         rig.use_property_decorate = False
         rig.prop(settings, "target")
         rig.prop(settings, "rig_preset")
+        if settings.rig_preset == 'USER':
+            row = rig.row(align=True)
+            row.prop(settings, "user_preset")
+            row.operator("moddm.check_rig_preset", text="", icon='CHECKMARK')
         layout.prop(settings, "foot_contacts")
         layout.prop(settings, "match_scene_fps")
         if settings.running:
@@ -178,4 +183,45 @@ class MODDM_PT_edit(_SubPanel, bpy.types.Panel):
         box.operator("moddm.regenerate_range", icon='FILE_REFRESH')
 
 
-classes = (MODDM_UL_segments, MODDM_PT_generate, MODDM_PT_segments, MODDM_PT_edit)
+class MODDM_PT_rig(_SubPanel, bpy.types.Panel):
+    """The joint -> bone map of the target rig, bones picked by hand, presets saved; another rig's action put on it"""
+    bl_label = "Bone map and retarget"
+    bl_idname = "MODDM_PT_rig"
+
+    def draw(self, context):
+        settings = context.scene.moddm
+        layout = self.layout
+        obj = settings.target or context.active_object
+        if obj is None or obj.type != 'ARMATURE':
+            layout.label(text="Pick the target armature above", icon='INFO')
+            return
+        try:
+            binding = operators.binding_for(obj, settings)
+            chosen, note = binding.mapping, binding.report()
+        except ModdmError as error:
+            chosen, note = {}, str(error)
+        layout.label(text=note[:120], icon='BONE_DATA')
+        column = layout.column(align=True)
+        edits = {item.joint: item for item in obj.moddm_bones}
+        for j, joint in enumerate(native.Skeleton().joint_names):
+            split = column.split(factor=0.4, align=True)
+            split.label(text=joint)
+            if joint in edits:  # the user's bone, else the preset's shown beside an empty field
+                row = split.row(align=True)
+                row.prop_search(edits[joint], "bone", obj.data, "bones", text="")
+                if not edits[joint].bone:
+                    row.label(text=chosen.get(j, "-"))
+            else:
+                split.label(text=chosen.get(j, "-"))
+        row = layout.row(align=True)
+        if edits:
+            row.operator("moddm.bone_map_clear", icon='X')
+        else:
+            row.operator("moddm.bone_map_edit", icon='GREASEPENCIL')
+        row.operator("moddm.save_rig_preset", icon='FILE_TICK')
+        box = layout.box()
+        box.prop(settings, "retarget_source")
+        box.operator("moddm.retarget_action", icon='ACTION_TWEAK')
+
+
+classes = (MODDM_UL_segments, MODDM_PT_generate, MODDM_PT_segments, MODDM_PT_edit, MODDM_PT_rig)

@@ -4,11 +4,20 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        StringProperty)
 
 from . import job
-from .retarget import PRESETS
+from .retarget import preset_items
 
 
 def _is_armature(_self, obj):
     return obj.type == 'ARMATURE'
+
+
+# Blender keeps only pointers to a dynamic enum's strings: the items must outlive the callback.
+_PRESET_ITEMS = []
+
+
+def _rig_presets(_self, _context):
+    _PRESET_ITEMS[:] = preset_items()
+    return _PRESET_ITEMS
 
 
 def _duration(limits=None):
@@ -42,6 +51,12 @@ class MODDM_PG_segment(bpy.types.PropertyGroup):
                            soft_max=30.0, step=10, precision=1, unit='TIME_ABSOLUTE')
 
 
+class MODDM_PG_bone(bpy.types.PropertyGroup):
+    """One joint of a rig's bone map: the bone the user chose for it ("" keeps the preset's)."""
+    joint: StringProperty(name="Joint")
+    bone: StringProperty(name="Bone", description="Bone playing this joint; empty: the preset's choice")
+
+
 class MODDM_PG_settings(bpy.types.PropertyGroup):
     prompt: StringProperty(name="Prompt", description="What the character does", default="a person walks forward")
     seconds: _duration()
@@ -55,8 +70,12 @@ class MODDM_PG_settings(bpy.types.PropertyGroup):
     seed: IntProperty(name="Seed", description="Random seed", default=0, min=0)
     target: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
                             description="Rig to key; empty: the active object")
-    rig_preset: EnumProperty(name="Bone names", items=PRESETS, default='AUTO',
+    rig_preset: EnumProperty(name="Bone names", items=_rig_presets,
                              description="How the rig's bones map onto the skeleton's joints")
+    user_preset: StringProperty(name="Preset file", subtype='FILE_PATH',
+                                description="Your own rig preset (.json, the schema of native/data/presets/README.md)")
+    retarget_source: PointerProperty(name="From", type=bpy.types.Object, poll=_is_armature,
+                                     description="Rig whose current action is put onto the target")
     foot_contacts: BoolProperty(name="Foot contact cleanup", default=True,
                                 description="Hold planted feet still (no sliding) using the contact channels")
     match_scene_fps: BoolProperty(name="Set scene to 20 fps", default=True,
@@ -80,12 +99,15 @@ class MODDM_PG_settings(bpy.types.PropertyGroup):
     status: StringProperty(name="Status", get=lambda _self: job.current().status() if job.current() else "")
 
 
-classes = (MODDM_PG_segment, MODDM_PG_settings)
+classes = (MODDM_PG_segment, MODDM_PG_bone, MODDM_PG_settings)
 
 
 def register():
     bpy.types.Scene.moddm = PointerProperty(type=MODDM_PG_settings)
+    # The user's bone choices live on the rig, so they travel with it.
+    bpy.types.Object.moddm_bones = CollectionProperty(type=MODDM_PG_bone)
 
 
 def unregister():
+    del bpy.types.Object.moddm_bones
     del bpy.types.Scene.moddm

@@ -65,7 +65,7 @@ def _pose_joints(obj, binding, order):
         name = binding.mapping.get(j)
         if name is not None:
             bone = obj.pose.bones[name]
-            out[j] = (world @ np.append(np.array(bone.head), 1.0))[:3]
+            out[j] = (world @ np.append(np.array(obj.pose.bones[binding.places[j]].head), 1.0))[:3]
             posed = world_rotation @ np.array(bone.matrix.to_3x3().normalized())
             rest = world_rotation @ np.array(bone.bone.matrix_local.to_3x3().normalized())
             turns[j] = posed @ rest.T  # world-space rotation of this bone from its rest
@@ -111,6 +111,15 @@ def read_action(scene, binding, action=None, frames=None):
     if len(joints) > 1:
         joints = keying.resample(joints, scene_fps, skeleton.fps)
     return Motion(joints, skeleton.fps, first, scene_fps, action.name)
+
+
+def retarget(scene, source, target, action=None):
+    """The source rig's action (default: its current one) read back as joints and put onto the target rig as a new
+    action, over the same scene frames; the source rig and its action are left as they were."""
+    motion = read_action(scene, source, action)
+    name = f"{motion.action_name} on {target.object.name}"
+    return keying.key_joints(scene, target, motion.joints, name, motion.fps, frame_start=motion.first_frame,
+                             match_scene_fps=False)
 
 
 def _depth(parents, j):

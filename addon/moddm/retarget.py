@@ -1,30 +1,46 @@
 """Which bone of an armature plays each skeleton joint, and the armature described to the native rig-pose stage
 (rest heads and frames, mapped ancestors, feet), which turns motion into that armature's pose-bone keys."""
-import json
-import os
-
 import numpy as np
 
 from .native import H3D_TO_BLENDER, ModdmError, Skeleton, require
 
-PRESETS = (
-    ('AUTO', "Auto (by name)", "Pick the preset whose bone names match the most joints"),
-    ('REFERENCE', "moddm reference", "Bones named after the skeleton's joints (the reference armature)"),
-    ('MIXAMO', "Mixamo", "mixamorig:Hips, LeftUpLeg, ... (any 'prefix:')"),
-    ('RIGIFY', "Rigify", "DEF- bones, else ORG- bones, else metarig names"),
-    ('UNREAL', "Unreal", "pelvis, thigh_l, calf_l, ..."),
-    ('SHAPE', "By shape", "Map the bones by the rig's shape: the hips bone with the two legs and the spine as children, "
-              "legs as chains ending in feet, the spine up to the head, the arms by their side"),
-)
+# Mappings that are no name preset; the name presets come from the native module (native/data/presets).
+_BY_SHAPE = ('SHAPE', "By shape", "Map the bones by the rig's shape: the hips bone with the two legs and the spine "
+             "as children, legs as chains ending in feet, the spine up to the head, the arms by their side")
+_AUTO = ('AUTO', "Auto", "Pick the preset whose bone names match the most joints, else map the rig by its shape")
+_USER = ('USER', "Own preset file", "The preset file chosen below (the JSON schema of native/data/presets)")
 # AUTO takes the best name preset when it maps the pelvis and at least this many joints, else the rig's shape.
 _NAMES_ENOUGH = 16
 
 
-def _load_presets():
-    with open(os.path.join(os.path.dirname(__file__), "presets", "rigs.json"), encoding="utf-8") as f:
-        presets = json.load(f)
-    presets.pop("_about", None)
-    return presets
+def preset_id(name):
+    """The panel's id of a native preset: 'rigify-generated' -> 'RIGIFY_GENERATED'."""
+    return name.upper().replace("-", "_")
+
+
+def presets():
+    """{id: preset} of the native module's rig presets: dicts of name, label, description, joints {joint: [bone
+    names]}, head_at, followers, properties (see _moddm.rig_presets)."""
+    return {preset_id(p["name"]): p for p in require("rig_presets")()}
+
+
+def read_preset(path):
+    """A user's preset file, validated by the native reader; a ModdmError says what is wrong."""
+    if not path:
+        raise ModdmError("no preset file chosen: pick one under 'Own preset file' in the moddm panel")
+    try:
+        return require("read_rig_preset")(path)
+    except RuntimeError as error:
+        raise ModdmError(str(error)) from None
+
+
+def preset_items():
+    """(id, label, description) for the panel: Auto, the native presets, By shape, the user's file."""
+    try:
+        named = [(key, p["label"], p["description"]) for key, p in presets().items()]
+    except ModdmError:
+        named = []
+    return [_AUTO] + named + [_BY_SHAPE, _USER]
 
 
 def _plain(name):
@@ -116,7 +132,7 @@ def map_by_shape(bones, world, skeleton):
         for part, bone in zip(("hip", "knee", "ankle", "foot"), leg):
             mapping[names[f"{side}_{part}"]] = bone
     # The spine goes up to the chest, the first bone with arms (side chains) and a child going up.
-    spine, problems = [], []
+    spine = []
     chest, arms, up = None, [], None
     for bone in shape.chain(spine_root, lambda c: shape.subtree_top(c)):
         spine.append(bone)
@@ -146,31 +162,44 @@ def map_by_shape(bones, world, skeleton):
     return mapping, ""
 
 
-def find_mapping(bone_names, preset, skeleton, bones=None, world=None):
-    """(mapping joint index -> bone name, preset used, names of unmapped joints). bones / world: the armature's
-    bones and world matrix, which AUTO and SHAPE map by the rig's shape when no name preset fits."""
-    presets = _load_presets()
-    presets["REFERENCE"] = {name: name for name in skeleton.joint_names}
-    if preset == 'SHAPE' or (preset == 'AUTO' and bones is not None):
-        if preset == 'AUTO':
-            mapping, used, unmapped = find_mapping(bone_names, 'AUTO', skeleton)
-            if 0 in mapping and len(mapping) >= _NAMES_ENOUGH:
-                return mapping, used, unmapped
-        mapping, _ = map_by_shape(bones or [], np.eye(4) if world is None else world, skeleton)
-        return mapping, 'SHAPE', [joint for j, joint in enumerate(skeleton.joint_names) if j not in mapping]
-    if preset == 'AUTO':
-        keys = ("REFERENCE", "MIXAMO", "RIGIFY", "UNREAL")
-        preset = max(keys, key=lambda key: len(find_mapping(bone_names, key, skeleton)[0]))
-    if preset not in presets:
-        raise ModdmError(f"unknown rig preset '{preset}'; use one of {', '.join(p[0] for p in PRESETS)}")
-    table = presets[preset]
-    mapping = {}
+def _by_names(bone_names, preset, skeleton):
+    mapping, used = {}, set()
     for j, joint in enumerate(skeleton.joint_names):
-        bone = _match(table[joint], set(bone_names))
+        bone = _match(preset["joints"].get(joint, []), set(bone_names) - used)
         if bone is not None:
             mapping[j] = bone
-    unmapped = [joint for j, joint in enumerate(skeleton.joint_names) if j not in mapping]
-    return mapping, preset, unmapped
+            used.add(bone)
+    return mapping
+
+
+def find_mapping(bone_names, preset, skeleton, bones=None, world=None, free=None):
+    """(mapping joint index -> bone name, preset id used, names of unmapped joints). preset: an id of presets(),
+    'AUTO', 'SHAPE', or a preset dict (a user's file). bones / world: the armature's bones and world matrix,
+    which AUTO and SHAPE map by the rig's shape when no name preset fits; free(bone name): whether keys on a bone
+    take effect, so AUTO prefers presets naming free bones (a generated Rigify rig's controls, not its DEF-)."""
+    def unmapped(mapping):
+        return [joint for j, joint in enumerate(skeleton.joint_names) if j not in mapping]
+    if preset == 'SHAPE':
+        mapping, _ = map_by_shape(bones or [], np.eye(4) if world is None else world, skeleton)
+        return mapping, 'SHAPE', unmapped(mapping)
+    if isinstance(preset, dict):
+        mapping = _by_names(bone_names, preset, skeleton)
+        return mapping, preset["name"], unmapped(mapping)
+    table = presets()
+    if preset == 'AUTO':
+        def score(key):
+            mapping = _by_names(bone_names, table[key], skeleton)
+            return sum(1 for bone in mapping.values() if free is None or free(bone)), len(mapping)
+        best = max(table, key=score)
+        mapping = _by_names(bone_names, table[best], skeleton)
+        if bones is None or (0 in mapping and len(mapping) >= _NAMES_ENOUGH):
+            return mapping, best, unmapped(mapping)
+        return find_mapping(bone_names, 'SHAPE', skeleton, bones, world)
+    if preset not in table:
+        known = ", ".join(item[0] for item in preset_items())
+        raise ModdmError(f"unknown rig preset '{preset}'; use one of {known}")
+    mapping = _by_names(bone_names, table[preset], skeleton)
+    return mapping, preset, unmapped(mapping)
 
 
 # Constraints that set a bone's rotation or place from other bones, overriding its own keys.
@@ -182,44 +211,90 @@ def _driving_constraints(pose_bone):
     return [c for c in pose_bone.constraints if c.type in _DRIVING and not c.mute and c.influence > 0.0]
 
 
+def _copied(pose_bone):
+    """The bone whose transform pose_bone copies whole (a Rigify ORG- bone copying its control), else None."""
+    for c in pose_bone.constraints:
+        if c.type == 'COPY_TRANSFORMS' and not c.mute and c.influence >= 1.0 and c.target == pose_bone.id_data:
+            return c.subtarget or None
+    return None
+
+
 class RigBinding:
     """An armature bound to the skeleton: its mapped bones, described to the native rig-pose stage (self.rig) by
-    their rest heads and frames, mapped ancestors and feet."""
+    their rest heads and frames, mapped ancestors and feet. preset: an id of presets(), 'AUTO', 'SHAPE', or a
+    preset dict (a user's file); overrides: {joint name: bone name} replacing the preset's choice."""
 
-    def __init__(self, obj, preset='AUTO'):
+    def __init__(self, obj, preset='AUTO', overrides=None):
         if obj is None or obj.type != 'ARMATURE':
             raise ModdmError("select an armature (or create the reference armature) as the target")
         self.object = obj
         self.skeleton = skeleton = Skeleton()
         world = np.array(obj.matrix_world)
-        self.mapping, self.preset, self.unmapped = find_mapping(obj.data.bones.keys(), preset, skeleton,
-                                                                list(obj.data.bones), world)
-        fix = ("In the moddm panel, set 'Bone names' to the rig's naming (Mixamo, Rigify, Unreal), or to 'By shape' "
-               "after parenting the thighs and the lowest spine bone to the hips bone")
+
+        def free(name):
+            return not _driving_constraints(obj.pose.bones[name])
+        self.mapping, self.preset, _ = find_mapping(obj.data.bones.keys(), preset, skeleton, list(obj.data.bones),
+                                                    world, free)
+        table = preset if isinstance(preset, dict) else presets().get(self.preset, {})
+        for joint, bone in (overrides or {}).items():
+            if joint not in skeleton.joint_names:
+                raise ModdmError(f"bone map of '{obj.name}': '{joint}' is no joint ({', '.join(skeleton.joint_names)})")
+            if bone not in obj.data.bones:
+                raise ModdmError(f"bone map of '{obj.name}': joint {joint} names bone '{bone}', which the rig lacks")
+            j = skeleton.joint_names.index(joint)
+            self.mapping = {k: b for k, b in self.mapping.items() if b != bone or k == j}
+            self.mapping[j] = bone
+        self.unmapped = [joint for j, joint in enumerate(skeleton.joint_names) if j not in self.mapping]
+        fix = ("In the moddm panel, set 'Bone names' to the rig's naming (Mixamo, Rigify, Unreal, VRM, ...) or pick "
+               "the missing bones under 'Bone map', or set 'By shape' after parenting the thighs and the lowest "
+               "spine bone to the hips bone")
         if 0 not in self.mapping or len(self.mapping) < 8:
             why = map_by_shape(list(obj.data.bones), world, skeleton)[1] if self.preset == 'SHAPE' else ""
             what = (f"has no bone for the pelvis with preset {self.preset}" if 0 not in self.mapping else
                     f"matches only {len(self.mapping)} of {skeleton.count} joints with preset {self.preset}")
             raise ModdmError(f"armature '{obj.name}' {what}" + (f" ({why})" if why else "") +
                              f"; missing: {', '.join(self.unmapped)}. {fix}")
-        driven = [name for name in self.mapping.values() if _driving_constraints(obj.pose.bones[name])]
+        followers = {f["bone"]: skeleton.joint_names.index(f["turns_with"]) for f in table.get("followers", [])
+                     if f["bone"] in obj.data.bones and skeleton.joint_names.index(f["turns_with"]) in self.mapping}
+        driven = [name for name in list(self.mapping.values()) + list(followers) if not free(name)]
         if driven:
+            hint = (" Choose 'Rigify (generated rig)' under 'Bone names' to key its FK controls instead"
+                    if "torso" in obj.data.bones and "DEF-spine" in obj.data.bones else
+                    " Generate onto a rig whose mapped bones are free, or a copy with those constraints removed")
             raise ModdmError(
                 f"armature '{obj.name}': bones {', '.join(driven[:4])}{' ...' if len(driven) > 4 else ''} follow other "
                 "bones through constraints (as a generated Rigify rig's DEF- bones follow its controls), so keys on "
-                "them would have no effect. Generate onto a rig whose mapped bones are free: the metarig, or a copy "
-                "with those constraints removed")
+                "them would have no effect." + hint)
         bones = {j: obj.data.bones[name] for j, name in self.mapping.items()}
         joint_of = {name: j for j, name in self.mapping.items()}
-        # Each mapped bone hangs from its nearest mapped ancestor (bones between them stay at rest).
+        turns = dict(joint_of, **followers)
+
+        def ancestor(bone):
+            """The joint whose turn the bone's parent chain carries: its nearest mapped (or follower) ancestor,
+            a bone copying one counting as it; bones between stay at rest."""
+            parent = bone.parent
+            while parent is not None:
+                j = turns.get(parent.name, turns.get(_copied(obj.pose.bones[parent.name])))
+                if j is not None:
+                    return j
+                parent = parent.parent
+            return None
+        head_at = table.get("head_at", {})
+        # Where each joint is: its bone's head, or the preset's head_at bone where the control sits elsewhere.
+        self.places = {j: head_at.get(skeleton.joint_names[j], bone.name) for j, bone in bones.items()}
+        self.places = {j: name if name in obj.data.bones else bones[j].name for j, name in self.places.items()}
         described = []
         for j, bone in bones.items():
-            parent = bone.parent
-            while parent is not None and parent.name not in joint_of:
-                parent = parent.parent
-            described.append(dict(joint=j, ancestor=joint_of[parent.name] if parent is not None else None,
-                                  head=np.array(bone.head_local), frame=np.array(bone.matrix_local.to_3x3().normalized()),
-                                  connected=bone.use_connect))
+            place = obj.data.bones[self.places[j]]
+            described.append(dict(joint=j, ancestor=ancestor(bone), head=np.array(place.head_local),
+                                  frame=np.array(bone.matrix_local.to_3x3().normalized()), connected=bone.use_connect))
+        self.followers = list(followers)
+        follower_specs = [dict(turns_with=followers[name], ancestor=ancestor(obj.data.bones[name]),
+                               frame=np.array(obj.data.bones[name].matrix_local.to_3x3().normalized()))
+                          for name in self.followers]
+        # Custom properties keyed with the motion (a Rigify rig's IK/FK switches set to FK), where the rig has them.
+        self.properties = [(p["bone"], p["property"], p["value"]) for p in table.get("properties", [])
+                           if p["bone"] in obj.pose.bones and p["property"] in obj.pose.bones[p["bone"]]]
         # A foot: the ankle's bone and every bone under it, each point moving with the nearest mapped bone at or
         # above it; the lowest at rest is the rig's floor.
         feet = []
@@ -236,7 +311,7 @@ class RigBinding:
             feet.append(points)
         self.bone_joints = [d["joint"] for d in described]
         try:
-            self.rig = require("Rig")(described, world, H3D_TO_BLENDER, feet)
+            self.rig = require("Rig")(described, world, H3D_TO_BLENDER, feet, follower_specs)
         except (RuntimeError, ValueError) as error:
             raise ModdmError(f"armature '{obj.name}' (pelvis bone '{self.mapping[0]}'): {error}") from None
         self.scale, self.exact = self.rig.scale, self.rig.exact

@@ -92,6 +92,10 @@ Rig::Rig(RigSpec spec) : spec_(std::move(spec)) {
   for (const RigBone& b : spec_.bones)
     if (b.ancestor >= kNumJoints || (b.ancestor >= 0 && bone_of_[b.ancestor] < 0))
       throw std::invalid_argument("rig: the bone for " + names[b.joint] + " hangs from an unmapped joint");
+  for (const RigFollower& f : spec_.followers)
+    if (f.turns_with < 0 || f.turns_with >= kNumJoints || bone_of_[f.turns_with] < 0 || f.ancestor >= kNumJoints ||
+        (f.ancestor >= 0 && bone_of_[f.ancestor] < 0))
+      throw std::invalid_argument("rig: a follower bone turns with or hangs from an unmapped joint");
   if (bone_of_[Pelvis] < 0) throw std::invalid_argument("rig: no bone plays the pelvis");
   if (spec_.bones[bone_of_[Pelvis]].connected)
     throw std::invalid_argument("the pelvis bone is connected to its parent, so it cannot move; disconnect it in Edit Mode");
@@ -150,6 +154,8 @@ Rig::Rig(RigSpec spec) : spec_(std::move(spec)) {
   world_inverse_ = spec_.world.inverse();
   up_ = to_world * Vec3::UnitY();
   for (const RigBone& b : spec_.bones) conjugation_.push_back(Quat(Mat3(to_armature_.transpose() * b.frame)).normalized());
+  for (const RigFollower& f : spec_.followers)
+    follower_conjugation_.push_back(Quat(Mat3(to_armature_.transpose() * f.frame)).normalized());
 
   floor_ = kInf;
   for (const auto& foot : spec_.feet)
@@ -217,20 +223,24 @@ RigPose Rig::pose(const Joints& input, const RigPoseOptions& options) const {
   const Eigen::Index frames = joints.rows();
   const Mat3& to_world = spec_.reference_to_world;
 
-  for (size_t k = 0; k < spec_.bones.size(); ++k) {
-    const RigBone& b = spec_.bones[k];
-    const Quat& m = conjugation_[k];
+  // A bone turning with `joint` below `ancestor`, in its rest frame (m: reference axes -> that frame).
+  auto local_rotations = [&](int joint, int ancestor, const Quat& m) {
     Eigen::MatrixXd q(frames, 4);
     Quat previous = Quat::Identity();
     for (Eigen::Index t = 0; t < frames; ++t) {
-      const Quat relative = b.ancestor < 0 ? carried[t][b.joint] : carried[t][b.ancestor].conjugate() * carried[t][b.joint];
+      const Quat relative = ancestor < 0 ? carried[t][joint] : carried[t][ancestor].conjugate() * carried[t][joint];
       Quat r = (m.conjugate() * relative * m).normalized();
       if (t > 0 && r.dot(previous) < 0) r.coeffs() = -r.coeffs();
       previous = r;
       q.row(t) << r.w(), r.x(), r.y(), r.z();
     }
-    out.rotations.push_back(std::move(q));
-  }
+    return q;
+  };
+  for (size_t k = 0; k < spec_.bones.size(); ++k)
+    out.rotations.push_back(local_rotations(spec_.bones[k].joint, spec_.bones[k].ancestor, conjugation_[k]));
+  for (size_t k = 0; k < spec_.followers.size(); ++k)
+    out.follower_rotations.push_back(
+        local_rotations(spec_.followers[k].turns_with, spec_.followers[k].ancestor, follower_conjugation_[k]));
 
   // Targets: the joints scaled to the rig in world space (each row one joint), then armature space.
   Eigen::MatrixXd world_targets(frames, 3 * kNumJoints), targets(frames, 3 * kNumJoints);

@@ -24,8 +24,17 @@ struct RigBone {
   bool connected = false;  // its head is fixed to its parent's tail, so it cannot be given a location
 };
 
+// A bone that plays no joint but turns with one, below a mapped ancestor: a control between mapped bones (a
+// generated Rigify rig's hip control hangs below its lower spine control, which plays spine1).
+struct RigFollower {
+  int turns_with = -1;  // the joint whose world turn it takes
+  int ancestor = -1;    // the joint of its nearest mapped ancestor bone; -1 for none
+  Eigen::Matrix3d frame = Eigen::Matrix3d::Identity();  // rest axes as columns
+};
+
 struct RigSpec {
   std::vector<RigBone> bones;  // one per mapped joint; the pelvis is required
+  std::vector<RigFollower> followers;
   Eigen::Matrix4d world = Eigen::Matrix4d::Identity();  // armature space -> world (scale, rotation, place)
   // Reference axes (Y up, facing +Z) -> world axes: Blender's (x, y, z) -> (x, -z, y), identity for a Y-up world.
   Eigen::Matrix3d reference_to_world = Eigen::Matrix3d::Identity();
@@ -40,6 +49,7 @@ struct RigSpec {
 struct RigPose {
   std::vector<Eigen::MatrixXd> rotations;
   std::vector<std::optional<Eigen::MatrixXd>> locations;
+  std::vector<Eigen::MatrixXd> follower_rotations;  // per RigSpec::followers, as rotations
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();  // world offset of the motion as keyed from the scaled joints
   Joints joints;  // the joints posed (after the foot cleanup), reference axes
 };
@@ -93,6 +103,7 @@ class Rig {
   Eigen::Matrix4d world_inverse_;
   Eigen::Vector3d up_;           // world up
   std::vector<Eigen::Quaterniond> conjugation_;  // reference axes -> bone rest frame, per bone
+  std::vector<Eigen::Quaterniond> follower_conjugation_;
   double floor_ = 0.0;
   Eigen::Vector3d rest_pelvis_world_;
 };

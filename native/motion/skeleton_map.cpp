@@ -7,6 +7,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <optional>
+#include <sstream>
 #include <stdexcept>
 
 #include "motion/text_util.h"
@@ -83,20 +84,40 @@ fs::path data_dir() {
   return MODDM_DATA_DIR;
 }
 
-nlohmann::json load_preset(const std::string& preset) {
-  const fs::path path = data_dir() / "presets" / (preset + ".json");
-  std::ifstream in(path);
-  if (!in) {
-    std::string known;
-    for (const std::string& p : skeleton_presets()) known += " " + p;
-    throw std::runtime_error("unknown skeleton preset '" + preset + "' (no " + path.string() +
-                             "); known presets:" + known + ", or auto");
-  }
-  try {
-    return nlohmann::json::parse(in);
-  } catch (const nlohmann::json::exception& e) {
-    throw std::runtime_error("skeleton preset " + path.string() + " is not valid JSON: " + e.what());
-  }
+std::string joint_list() {
+  std::string out;
+  for (const std::string& n : Skeleton::joint_names()) out += (out.empty() ? "" : ", ") + n;
+  return out;
+}
+
+// Throws naming the keys of `object` not in `known`.
+void only_keys(const nlohmann::json& object, std::initializer_list<const char*> known, const std::string& where) {
+  for (const auto& [key, value] : object.items())
+    if (std::none_of(known.begin(), known.end(), [&](const char* k) { return key == k; })) {
+      std::string list;
+      for (const char* k : known) list += (list.empty() ? "" : ", ") + std::string(k);
+      throw std::runtime_error(where + ": unknown key '" + key + "' (known: " + list + ")");
+    }
+}
+
+std::vector<std::string> names_at(const nlohmann::json& entry, const char* key, const std::string& where) {
+  if (!entry.contains(key)) return {};
+  const nlohmann::json& v = entry.at(key);
+  if (!v.is_array() || !std::all_of(v.begin(), v.end(), [](const nlohmann::json& n) { return n.is_string(); }))
+    throw std::runtime_error(where + "." + key + " must be a list of names, e.g. [\"Hips\"]");
+  return v.get<std::vector<std::string>>();
+}
+
+int joint_at(const nlohmann::json& v, const std::string& where) {
+  const int s = v.is_string() ? smpl_index(v.get<std::string>()) : -1;
+  if (s < 0) throw std::runtime_error(where + " must be one of the joints " + joint_list() + "; got " + v.dump());
+  return s;
+}
+
+std::string text_at(const nlohmann::json& v, const char* key, const std::string& where) {
+  if (!v.contains(key) || !v.at(key).is_string())
+    throw std::runtime_error(where + "." + key + " must be a string");
+  return v.at(key).get<std::string>();
 }
 
 // A BVH joint named `wanted`, compared without case and namespace.
@@ -223,36 +244,106 @@ std::vector<std::string> skeleton_presets() {
   return names;
 }
 
-SkeletonMapping preset_mapping(const BvhClip& clip, const std::string& preset) {
-  const nlohmann::json spec = load_preset(preset);
-  std::array<Candidates, kNumJoints> candidates;
+SkeletonPreset parse_skeleton_preset(const std::string& text, const std::string& name) {
+  const std::string where = "rig preset '" + name + "'";
+  nlohmann::json spec;
   try {
-    for (const auto& [smpl_name, entry] : spec.at("joints").items()) {
-      const int s = smpl_index(smpl_name);
-      if (s < 0) throw std::runtime_error("unknown SMPL joint '" + smpl_name + "'");
-      Candidates& c = candidates[s];
-      for (const std::string& name : entry.value("joints", std::vector<std::string>{}))
-        if (auto j = find_named(clip, name)) c.joints.push_back(*j);
-      for (const std::string& name : entry.value("end_site_of", std::vector<std::string>{}))
-        if (auto j = find_named(clip, name)) c.end_site_of.push_back(*j);
-      if (entry.contains("between")) {
-        const auto between = entry.at("between").get<std::vector<std::string>>();
-        if (between.size() != 2) throw std::runtime_error("'between' of " + smpl_name + " needs two SMPL joints");
-        c.from = smpl_index(between[0]);
-        c.to = smpl_index(between[1]);
-        if (c.from < 0 || c.to < 0) throw std::runtime_error("'between' of " + smpl_name + " names an unknown SMPL joint");
-        c.t = entry.at("t").get<double>();
+    spec = nlohmann::json::parse(text);
+  } catch (const nlohmann::json::exception& e) {
+    throw std::runtime_error(where + " is not valid JSON: " + e.what());
+  }
+  if (!spec.is_object()) throw std::runtime_error(where + " must be a JSON object with a \"joints\" object");
+  only_keys(spec, {"label", "description", "up", "joints", "followers", "properties"}, where);
+  SkeletonPreset preset;
+  preset.name = name;
+  preset.label = spec.contains("label") ? text_at(spec, "label", where) : name;
+  preset.description = spec.contains("description") ? text_at(spec, "description", where) : "";
+  if (spec.contains("up")) {
+    const std::string up = text_at(spec, "up", where);
+    if (up != "y" && up != "z") throw std::runtime_error(where + ": \"up\" must be \"y\" or \"z\"");
+    preset.z_up = up == "z";
+  }
+  if (!spec.contains("joints") || !spec.at("joints").is_object() || spec.at("joints").empty())
+    throw std::runtime_error(where + " needs \"joints\": an object from joint names (" + joint_list() +
+                             ") to {\"joints\": [bone or BVH joint names]}");
+  for (const auto& [smpl_name, entry] : spec.at("joints").items()) {
+    const std::string at = where + ": joints." + smpl_name;
+    const int s = smpl_index(smpl_name);
+    if (s < 0) throw std::runtime_error(where + ": unknown joint '" + smpl_name + "' (joints: " + joint_list() + ")");
+    if (!entry.is_object()) throw std::runtime_error(at + " must be an object such as {\"joints\": [\"Hips\"]}");
+    only_keys(entry, {"joints", "end_site_of", "between", "t", "head_at"}, at);
+    SkeletonPreset::Joint& j = preset.joints[s];
+    j.names = names_at(entry, "joints", at);
+    j.end_site_of = names_at(entry, "end_site_of", at);
+    if (entry.contains("head_at")) j.head_at = text_at(entry, "head_at", at);
+    if (entry.contains("between")) {
+      const nlohmann::json& between = entry.at("between");
+      if (!between.is_array() || between.size() != 2)
+        throw std::runtime_error(at + ".between must name two joints, e.g. [\"spine1\", \"spine3\"]");
+      j.from = joint_at(between[0], at + ".between[0]");
+      j.to = joint_at(between[1], at + ".between[1]");
+      if (!entry.contains("t") || !entry.at("t").is_number() || entry.at("t").get<double>() < 0.0 ||
+          entry.at("t").get<double>() > 1.0)
+        throw std::runtime_error(at + ".t must be a number from 0 to 1 (the fraction along \"between\")");
+      j.t = entry.at("t").get<double>();
+    } else if (entry.contains("t")) {
+      throw std::runtime_error(at + ".t needs \"between\"");
+    }
+  }
+  for (const char* list : {"followers", "properties"}) {
+    if (!spec.contains(list)) continue;
+    if (!spec.at(list).is_array()) throw std::runtime_error(where + ": \"" + list + "\" must be a list");
+    for (size_t i = 0; i < spec.at(list).size(); ++i) {
+      const nlohmann::json& item = spec.at(list)[i];
+      const std::string at = where + ": " + list + "[" + std::to_string(i) + "]";
+      if (!item.is_object()) throw std::runtime_error(at + " must be an object");
+      if (std::string(list) == "followers") {
+        only_keys(item, {"bone", "turns_with"}, at);
+        if (!item.contains("turns_with")) throw std::runtime_error(at + ".turns_with must name a joint");
+        preset.followers.push_back({text_at(item, "bone", at), joint_at(item.at("turns_with"), at + ".turns_with")});
+      } else {
+        only_keys(item, {"bone", "property", "value"}, at);
+        if (!item.contains("value") || !item.at("value").is_number())
+          throw std::runtime_error(at + ".value must be a number");
+        preset.properties.push_back({text_at(item, "bone", at), text_at(item, "property", at), item.at("value").get<double>()});
       }
     }
-  } catch (const nlohmann::json::exception& e) {
-    throw std::runtime_error("skeleton preset '" + preset + "' is malformed: " + e.what());
+  }
+  return preset;
+}
+
+SkeletonPreset read_skeleton_preset(const std::string& name_or_path) {
+  const bool is_path = name_or_path.find('/') != std::string::npos || fs::path(name_or_path).extension() == ".json";
+  const fs::path path = is_path ? fs::path(name_or_path) : data_dir() / "presets" / (name_or_path + ".json");
+  std::ifstream in(path);
+  if (!in) {
+    if (is_path) throw std::runtime_error("cannot read the rig preset file " + path.string());
+    std::string known;
+    for (const std::string& p : skeleton_presets()) known += " " + p;
+    throw std::runtime_error("unknown skeleton preset '" + name_or_path + "' (no " + path.string() +
+                             "); known presets:" + known + ", or auto");
+  }
+  std::stringstream text;
+  text << in.rdbuf();
+  return parse_skeleton_preset(text.str(), is_path ? path.string() : name_or_path);
+}
+
+SkeletonMapping preset_mapping(const BvhClip& clip, const std::string& preset) {
+  const SkeletonPreset spec = read_skeleton_preset(preset);
+  std::array<Candidates, kNumJoints> candidates;
+  for (int s = 0; s < kNumJoints; ++s) {
+    const SkeletonPreset::Joint& entry = spec.joints[s];
+    Candidates& c = candidates[s];
+    for (const std::string& name : entry.names)
+      if (auto j = find_named(clip, name)) c.joints.push_back(*j);
+    for (const std::string& name : entry.end_site_of)
+      if (auto j = find_named(clip, name)) c.end_site_of.push_back(*j);
+    c.from = entry.from;
+    c.to = entry.to;
+    c.t = entry.t;
   }
   SkeletonMapping mapping = resolve(clip, candidates, preset);
-  if (spec.contains("up")) {
-    const std::string up = spec.at("up").is_string() ? spec.at("up").get<std::string>() : "";
-    if (up != "y" && up != "z") throw std::runtime_error("skeleton preset '" + preset + "': \"up\" must be \"y\" or \"z\"");
-    mapping.z_up = up == "z";
-  }
+  mapping.z_up = spec.z_up;
   return mapping;
 }
 

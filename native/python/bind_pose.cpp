@@ -10,6 +10,7 @@
 #include "motion/pose_solver.h"
 #include "motion/reference_bvh.h"
 #include "motion/rig_pose.h"
+#include "motion/skeleton_map.h"
 #include "python/module.h"
 
 namespace py = pybind11;
@@ -79,7 +80,7 @@ Eigen::Matrix<double, R, C> fixed(const InputArray& a, const std::string& what) 
 // bones: a list of dicts {joint, ancestor, head (3,), frame (3, 3), connected}; feet: [left, right], each a list
 // of (joint, point (3,)).
 RigSpec to_rig_spec(const py::list& bones, const InputArray& world, const InputArray& reference_to_world,
-                    const py::list& feet) {
+                    const py::list& feet, const py::list& followers) {
   RigSpec spec;
   for (const auto& item : bones) {
     const auto d = item.cast<py::dict>();
@@ -93,6 +94,14 @@ RigSpec to_rig_spec(const py::list& bones, const InputArray& world, const InputA
     b.connected = d["connected"].cast<bool>();
     spec.bones.push_back(b);
   }
+  for (const auto& item : followers) {
+    const auto d = item.cast<py::dict>();
+    RigFollower f;
+    f.turns_with = d["turns_with"].cast<int>();
+    f.ancestor = d["ancestor"].is_none() ? -1 : d["ancestor"].cast<int>();
+    f.frame = fixed<3, 3>(d["frame"].cast<InputArray>(), "follower frame");
+    spec.followers.push_back(f);
+  }
   spec.world = fixed<4, 4>(world, "world matrix");
   spec.reference_to_world = fixed<3, 3>(reference_to_world, "reference_to_world");
   if (feet.size() != 2) throw std::invalid_argument("feet: expected [left points, right points]");
@@ -104,6 +113,37 @@ RigSpec to_rig_spec(const py::list& bones, const InputArray& world, const InputA
       spec.feet[side].emplace_back(pair[0].cast<int>(), Eigen::Vector3d(point.at(0), point.at(1), point.at(2)));
     }
   return spec;
+}
+
+py::dict preset_dict(const SkeletonPreset& p) {
+  py::dict joints, head_at;
+  for (int j = 0; j < kNumJoints; ++j) {
+    if (!p.joints[j].names.empty()) joints[py::str(Skeleton::joint_names()[j])] = p.joints[j].names;
+    if (!p.joints[j].head_at.empty()) head_at[py::str(Skeleton::joint_names()[j])] = p.joints[j].head_at;
+  }
+  py::list followers, properties;
+  for (const auto& f : p.followers) {
+    py::dict d;
+    d["bone"] = f.bone;
+    d["turns_with"] = Skeleton::joint_names()[f.turns_with];
+    followers.append(d);
+  }
+  for (const auto& q : p.properties) {
+    py::dict d;
+    d["bone"] = q.bone;
+    d["property"] = q.name;
+    d["value"] = q.value;
+    properties.append(d);
+  }
+  py::dict out;
+  out["name"] = p.name;
+  out["label"] = p.label;
+  out["description"] = p.description;
+  out["joints"] = joints;
+  out["head_at"] = head_at;
+  out["followers"] = followers;
+  out["properties"] = properties;
+  return out;
 }
 
 }  // namespace
@@ -200,6 +240,21 @@ static RegisterBindings reg([](py::module_& m) {
       "The foot cleanup: joints (frames, 22, 3) with planted feet held where they landed (contacts (frames, 4)\n"
       "L_ankle, L_foot, R_ankle, R_foot, planted above 0.5), knees re-solved by two-bone IK. See\n"
       "motion/foot_contacts.h.");
+  m.def(
+      "rig_presets", [] {
+        py::list out;
+        for (const std::string& name : skeleton_presets()) out.append(preset_dict(read_skeleton_preset(name)));
+        return out;
+      },
+      "The rig presets of native/data/presets (one schema for BVH skeletons and armatures): dicts of name,\n"
+      "label, description, joints {joint name: [bone names, in order of preference]}, head_at {joint name:\n"
+      "bone}, followers [{bone,\n"
+      "turns_with}], properties [{bone, property, value}]. See motion/skeleton_map.h.");
+  m.def(
+      "read_rig_preset", [](const std::string& path) { return preset_dict(read_skeleton_preset(path)); },
+      py::arg("path"),
+      "A user's rig preset file (.json, the schema of native/data/presets/README.md), validated: a dict as\n"
+      "rig_presets() gives, or RuntimeError naming what is wrong.");
   m.attr("FOOT_MAX_HOLD") = FootCleanup::kMaxHold;
   m.attr("FOOT_MAX_TURN") = FootCleanup::kMaxTurn;
   m.attr("SETTLE_LIMIT") = RigPoseOptions::kSettleLimit;
@@ -209,10 +264,14 @@ static RegisterBindings reg([](py::module_& m) {
                   "Rig(bones, world, reference_to_world, feet): bones a list of dicts {joint, ancestor (joint or\n"
                   "None), head (3,), frame (3, 3) rest axes as columns, connected}, armature space; world (4, 4)\n"
                   "armature -> world; reference_to_world (3, 3) reference axes (Y up, facing +Z) -> world axes;\n"
-                  "feet [left, right], each a list of (joint carrying it, armature-space point).")
+                  "feet [left, right], each a list of (joint carrying it, armature-space point); followers: bones\n"
+                  "that play no joint but turn with one, dicts {turns_with (joint), ancestor (joint or None), frame}.")
       .def(py::init([](const py::list& bones, const InputArray& world, const InputArray& reference_to_world,
-                       const py::list& feet) { return Rig(to_rig_spec(bones, world, reference_to_world, feet)); }),
-           py::arg("bones"), py::arg("world"), py::arg("reference_to_world"), py::arg("feet"))
+                       const py::list& feet, const py::list& followers) {
+             return Rig(to_rig_spec(bones, world, reference_to_world, feet, followers));
+           }),
+           py::arg("bones"), py::arg("world"), py::arg("reference_to_world"), py::arg("feet"),
+           py::arg("followers") = py::list())
       .def_static("reference", &Rig::reference, "The reference skeleton as a rig (what the reference BVH is posed on).")
       .def_property_readonly("scale", &Rig::scale)
       .def_property_readonly("exact", &Rig::exact)
@@ -248,8 +307,11 @@ static RegisterBindings reg([](py::module_& m) {
               rotations.append(matrix_array(pose.rotations[k]));
               locations.append(pose.locations[k] ? py::object(matrix_array(*pose.locations[k])) : py::object(py::none()));
             }
+            py::list followers;
+            for (const auto& q : pose.follower_rotations) followers.append(matrix_array(q));
             py::dict out;
             out["rotations"] = rotations;
+            out["follower_rotations"] = followers;
             out["locations"] = locations;
             out["offset"] = py::make_tuple(pose.offset.x(), pose.offset.y(), pose.offset.z());
             out["joints"] = joints_array(pose.joints);
@@ -258,7 +320,7 @@ static RegisterBindings reg([](py::module_& m) {
           py::arg("joints"), py::arg("contacts") = py::none(), py::arg("pin_feet") = false,
           py::arg("feet_on_floor") = false,
           "The rig's pose for joints (frames, 22, 3): a dict of rotations (per bone, (frames, 4) w x y z in the\n"
-          "bone's rest frame), locations (per bone, (frames, 3) or None), offset (world offset of the keyed\n"
+          "bone's rest frame), follower_rotations (per follower, the same), locations (per bone, (frames, 3) or None), offset (world offset of the keyed\n"
           "motion) and joints (as posed, after the foot cleanup).");
 });
 
