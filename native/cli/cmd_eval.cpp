@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "cli/command.h"
+#include "cli/token_search_flags.h"
 #include "eval/evaluation.h"
 
 namespace {
@@ -21,15 +22,18 @@ std::vector<std::string> split_list(const std::string& s) {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv);
-  args.allow_only({"data", "model", "evaluator", "json", "markdown", "repeats", "rows", "guidance-sweep", "texts",
-                   "guidance", "truncation", "seed", "threads", "pool", "mm-texts", "mm-generations", "mm-pairs",
-                   "diversity-pairs", "model-t200", "model-t50"});
+  args.allow_only(moddm::cli::with_token_search_flags(
+      {"data", "model", "evaluator", "json", "markdown", "repeats", "rows", "guidance-sweep", "texts", "guidance",
+       "truncation", "seed", "threads", "pool", "mm-texts", "mm-generations", "mm-pairs", "diversity-pairs",
+       "model-t200", "model-t50", "split"}));
   moddm::EvalOptions o;
   o.data_dir = args.require("data");
   o.evaluator_dir = args.require("evaluator");
   o.model_dir = args.get("model", "");
   o.model_t200_dir = args.get("model-t200", "");
   o.model_t50_dir = args.get("model-t50", "");
+  o.split = args.get("split", o.split);
+  o.recon_search = moddm::cli::token_search_flags(args, o.recon_search);
   if (args.has("rows")) o.rows = split_list(args.get("rows", ""));
   for (const std::string& s : split_list(args.get("guidance-sweep", ""))) {
     try {
@@ -50,7 +54,7 @@ int run(const std::vector<std::string>& argv) {
   o.mm_pairs = args.get_int("mm-pairs", o.mm_pairs);
   o.diversity_pairs = args.get_int("diversity-pairs", o.diversity_pairs);
 
-  std::fprintf(stderr, "moddm eval: %lld texts, %d repeats, pools of %d, seed %llu\n",
+  std::fprintf(stderr, "moddm eval: %s split, %lld texts, %d repeats, pools of %d, seed %llu\n", o.split.c_str(),
                static_cast<long long>(o.texts), o.repeats, o.pool, static_cast<unsigned long long>(o.seed));
   std::unique_ptr<moddm::ProgressBar> bar;
   auto progress = [&bar](int64_t done, int64_t total, const std::string& status) {
@@ -78,8 +82,10 @@ int run(const std::vector<std::string>& argv) {
 
 moddm::cli::RegisterCommand reg("eval",
                                 "evaluate a model: --data DIR --model MODEL_DIR --evaluator EVAL_DIR [--json out.json] "
-                                "[--repeats 20] [--rows real,recon,moddm,noguide,t200,t50,fast25,continued] "
-                                "[--guidance-sweep 1,2,3,4,5,6] [--texts N] [--mm-texts N]",
+                                "[--split test|val] [--repeats 20] "
+                                "[--rows real,recon,moddm,noguide,t200,t50,fast25,continued] "
+                                "[--guidance-sweep 1,2,3,4,5,6 (with --split val)] [--guidance S] [--texts N] "
+                                "[--mm-texts N] [--search 1 (recon row: nearest-code encoding) --lookahead L --passes P]",
                                 run);
 
 }  // namespace

@@ -282,16 +282,22 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
         r != "continued")
       throw std::invalid_argument("unknown row '" + r +
                                   "'; rows are real, recon, moddm, noguide, t200, t50, fast25, continued");
+  if (o.split != "val" && o.split != "test")
+    throw std::invalid_argument("--split must be val or test, got '" + o.split + "'");
+  if (!o.guidance_sweep.empty() && o.split != "val")
+    throw std::invalid_argument("a guidance sweep chooses a setting, so it runs on the validation split: add --split val, "
+                                "then report the test split once with --guidance S");
+  o.recon_search.validate();
   configure_torch_threads(o.threads);
   const auto started = Clock::now();
 
   Evaluator evaluator = Evaluator::load(o.evaluator_dir);
-  MotionDataset test = MotionDataset::load(o.data_dir, "test");
+  MotionDataset test = MotionDataset::load(o.data_dir, o.split);
   auto labels = read_clip_labels(o.data_dir);
   int64_t dropped = 0;
   std::vector<EvalItem> all = test_items(test, evaluator, labels, o.seed, dropped);
   if (static_cast<int64_t>(all.size()) < o.texts)
-    throw std::invalid_argument("the test split has " + std::to_string(all.size()) + " usable captions (" +
+    throw std::invalid_argument("the " + o.split + " split has " + std::to_string(all.size()) + " usable captions (" +
                                 std::to_string(dropped) + " clips shorter than 40 rows left out), fewer than --texts " +
                                 std::to_string(o.texts));
   std::vector<Features> reference_motions;
@@ -306,8 +312,10 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
   report.settings = {{"data", fs::absolute(o.data_dir).string()},
                      {"model", o.model_dir.empty() ? "" : fs::absolute(o.model_dir).string()},
                      {"evaluator", fs::absolute(o.evaluator_dir).string()},
-                     {"test_items", all.size()},
-                     {"test_clips_left_out", dropped},
+                     {"split", o.split},
+                     {"items", all.size()},
+                     {"clips_left_out", dropped},
+                     {"recon_search", o.recon_search.to_json()},
                      {"texts", o.texts},
                      {"repeats", o.repeats},
                      {"pool", o.pool},
@@ -318,7 +326,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
                      {"seed", o.seed},
                      {"threads", o.threads},
                      {"protocol", "one generation per text; repeats redraw R-precision pools and Diversity / "
-                                  "MultiModality pairs; FID against every test item"}};
+                                  "MultiModality pairs; FID against every item of the split"}};
 
   // Models: the main one (VQ-VAE + diffusion) and optional T=200 / T=50 ones.
   auto wants = [&](const std::string& r) { return std::find(o.rows.begin(), o.rows.end(), r) != o.rows.end(); };
@@ -348,7 +356,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
     MetricRow row;
     row.key = key;
     if (key == "real") {
-      row.name = "Real motion (test)";
+      row.name = "Real motion (" + o.split + ")";
       std::vector<Features> motions;
       for (const auto& it : items) motions.push_back(it.motion);
       scorer.score(row, motions);
@@ -356,7 +364,10 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
       continue;
     }
     if (key == "recon") {
-      row.name = "VQ-VAE reconstruction";
+      row.name = o.recon_search.candidates == 1 ? "VQ-VAE reconstruction, nearest-code encoding"
+                                                : "VQ-VAE reconstruction, token search (" +
+                                                      std::to_string(o.recon_search.candidates) + " codes, lookahead " +
+                                                      std::to_string(o.recon_search.lookahead) + ")";
       if (o.model_dir.empty() || !fs::exists(fs::path(o.model_dir) / kVqManifest)) {
         row.skipped = o.model_dir.empty() ? "no --model given" : "no " + std::string(kVqManifest) + " in " + o.model_dir;
         rows.push_back(row);
@@ -365,7 +376,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
       MotionTokenizer tokenizer = MotionTokenizer::load(o.model_dir);
       std::vector<Features> motions;
       auto t0 = Clock::now();
-      for (const auto& it : items) motions.push_back(tokenizer.decode(tokenizer.encode(it.motion)));
+      for (const auto& it : items) motions.push_back(tokenizer.decode(tokenizer.encode(it.motion, o.recon_search)));
       row.seconds_per_motion = since(t0) / static_cast<double>(items.size());
       scorer.score(row, motions);
       rows.push_back(row);

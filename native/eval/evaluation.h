@@ -1,5 +1,6 @@
 // `moddm eval`: the metric suite over the rows of a results table (real motions, VQ-VAE reconstruction,
-// MoDDM under several sampling settings) and a guidance-scale sweep, on held-out test captions.
+// MoDDM under several sampling settings) and a guidance-scale sweep, on held-out captions: a sweep tunes a
+// setting, so it runs on the validation split only, and the test split is then reported once with the setting chosen.
 //
 // Protocol (REFERENCE.md section 5, adapted to CPU budgets):
 // - One caption per test clip, drawn with the seed; the clip's motion is the caption's segment, cut to its first
@@ -20,6 +21,7 @@
 
 #include "eval/metrics.h"
 #include "eval/motion_physics.h"
+#include "models/vqvae.h"
 #include "motion/progress.h"
 
 namespace moddm {
@@ -27,10 +29,12 @@ namespace moddm {
 struct EvalOptions {
   std::string data_dir, model_dir, evaluator_dir;
   std::string model_t200_dir, model_t50_dir;  // optional models trained with T = 200 / 50
+  std::string split = "test";  // "val" or "test"; a guidance sweep needs "val"
   std::vector<std::string> rows = {"real", "recon", "moddm", "noguide", "t200", "t50", "fast25"};
   std::vector<double> guidance_sweep;  // empty: no sweep
   // Sampling of the generated rows; unset: the model's tuned defaults (diffusion.json config.sampling).
   std::optional<double> guidance, truncation;
+  TokenSearch recon_search;  // how the recon row encodes; TokenSearch::nearest() is plain nearest-code encoding
   int64_t texts = 64;
   int repeats = 20;
   int pool = 32;
