@@ -5,6 +5,7 @@ foreach(test_script ${BLENDER_TESTS})
   add_test(NAME blender_${name}
     COMMAND ${BLENDER_EXECUTABLE} -b --factory-startup --python-exit-code 1 -P ${test_script}
     WORKING_DIRECTORY ${MODDM_SOURCE_DIR})
-  set_tests_properties(blender_${name} PROPERTIES LABELS blender
+  # A suite that skipped a test exits 77 (harness.py): ctest lists it under "did not run", not as passed.
+  set_tests_properties(blender_${name} PROPERTIES LABELS blender SKIP_RETURN_CODE 77
     ENVIRONMENT "MODDM_BUILD_DIR=${CMAKE_BINARY_DIR};MODDM_SOURCE_DIR=${MODDM_SOURCE_DIR}")
 endforeach()

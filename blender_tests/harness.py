@@ -100,6 +100,9 @@ def mixamo_rig(scale=0.01):
     return obj
 
 
+SKIP_EXIT_CODE = 77  # blender_tests/CMakeLists.txt gives ctest the same SKIP_RETURN_CODE
+
+
 class Suite:
     def __init__(self, name):
         self.name, self.passed, self.failed, self.skipped = name, 0, 0, 0
@@ -124,5 +127,7 @@ class Suite:
         print(f"SKIP {test.__name__}: {reason}")
 
     def finish(self):
+        """Exits 1 on a failure; SKIP_EXIT_CODE when a test was skipped, so that ctest reports the suite as skipped
+        (and scripts/test.sh fails) rather than as passed."""
         print(f"{self.name}: {self.passed} passed, {self.failed} failed, {self.skipped} skipped")
-        sys.exit(1 if self.failed else 0)
+        sys.exit(1 if self.failed else SKIP_EXIT_CODE if self.skipped else 0)

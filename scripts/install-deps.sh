@@ -8,6 +8,8 @@ packages=(
   wordnet-base                        # lemmas and synonyms for words outside the model's vocabulary
   blender python3-matplotlib xz-utils
   python3-distributed                 # Dask: scripts/dask_batch.py fans batch generation out over workers
+  python3-torch                       # tests/test_twin.py checks the native code against PyTorch
+  clang libclang-rt-14-dev            # libFuzzer targets (native/fuzz) and scripts/sanitize.sh
 )
 missing=()
 for p in "${packages[@]}"; do
