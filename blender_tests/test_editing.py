@@ -232,6 +232,10 @@ class Layout:
         category, name = idname.split(".")
         assert hasattr(getattr(bpy.ops, category), name) and getattr(getattr(bpy.ops, category), name).poll
         self.labels.append(kwargs.get("text") or getattr(getattr(bpy.ops, category), name).get_rna_type().name)
+        return SimpleNamespace()  # the operator's options the panel sets
+
+    def prop_search(self, data, name, search_data, search_name, **_kwargs):
+        assert name in data.bl_rna.properties and search_name in search_data.bl_rna.properties
 
     def label(self, text="", **_kwargs):
         self.labels.append(text)

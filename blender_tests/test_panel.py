@@ -176,6 +176,7 @@ class Recorder:
 
     def operator(self, idname, text=None, **_kwargs):
         self.log.append(("operator", None, text, False))
+        return type("OperatorProperties", (), {})()  # what the panel sets the operator's options on
 
     def template_list(self, *_args, **_kwargs):
         pass
@@ -194,7 +195,7 @@ def test_labels_fit_sidebar():
     try:
         job_running.first_step = (time.perf_counter(), 0)
         job_running.done_steps, job_running.total_steps = 12, 50
-        bpy.ops.moddm.bone_map_edit()  # the bone map drawn with its fields
+        bpy.ops.moddm.bone_map(mode='EDIT')  # the bone map drawn with its fields
         for cls in (panel.MODDM_PT_generate, panel.MODDM_PT_segments, panel.MODDM_PT_edit, panel.MODDM_PT_rig):
             cls.draw(type("Panel", (), {"layout": Recorder(log)})(), bpy.context)
     finally:

@@ -461,7 +461,7 @@ def test_bone_map_override_saved_as_preset():
     settings = bpy.context.scene.moddm
     settings.target, settings.rig_preset = obj, 'VRM'
     assert binding_for(obj, settings).unmapped == ["left_wrist"]
-    assert bpy.ops.moddm.bone_map_edit() == {'FINISHED'} and len(obj.moddm_bones) == skeleton.count
+    assert bpy.ops.moddm.bone_map(mode='EDIT') == {'FINISHED'} and len(obj.moddm_bones) == skeleton.count
     next(item for item in obj.moddm_bones if item.joint == "left_wrist").bone = "HandL_custom"
     binding = binding_for(obj, settings)
     assert not binding.unmapped and binding.mapping[J["left_wrist"]] == "HandL_custom"
@@ -469,7 +469,7 @@ def test_bone_map_override_saved_as_preset():
         path = os.path.join(tmp, "my_avatar.json")
         assert bpy.ops.moddm.save_rig_preset(filepath=path) == {'FINISHED'}
         assert settings.rig_preset == 'USER' and settings.user_preset == path
-        assert bpy.ops.moddm.bone_map_clear() == {'FINISHED'} and not len(obj.moddm_bones)
+        assert bpy.ops.moddm.bone_map(mode='CLEAR') == {'FINISHED'} and not len(obj.moddm_bones)
         again = binding_for(obj, settings)
         assert again.mapping == binding.mapping, (again.mapping, binding.mapping)
     settings.rig_preset, settings.target = 'AUTO', None

@@ -412,35 +412,27 @@ class MODDM_OT_retarget_action(bpy.types.Operator):
         return _report_errors(self, run)
 
 
-class MODDM_OT_bone_map_edit(bpy.types.Operator):
-    """List the target rig's joints so each can be given another bone (kept on the rig)"""
-    bl_idname = "moddm.bone_map_edit"
-    bl_label = "Edit bone map"
+class MODDM_OT_bone_map(bpy.types.Operator):
+    """Edit: list the target rig's joints so each can be given another bone (kept on the rig); Clear: forget the
+    bones chosen by hand, so the preset maps the rig again"""
+    bl_idname = "moddm.bone_map"
+    bl_label = "Bone map"
     bl_options = {'REGISTER', 'UNDO'}
+
+    mode: bpy.props.EnumProperty(items=(('EDIT', "Edit bone map", "Pick a bone for any joint"),
+                                        ('CLEAR', "Clear bone map", "Forget the bones chosen by hand")))
 
     def execute(self, context):
         def run():
             obj = _target_armature(context)
             chosen = overrides(obj)
             obj.moddm_bones.clear()
+            if self.mode == 'CLEAR':
+                return f"bone map of '{obj.name}' cleared"
             for joint in native.Skeleton().joint_names:
                 item = obj.moddm_bones.add()
                 item.joint, item.bone = joint, chosen.get(joint, "")
             return f"bone map of '{obj.name}': pick a bone for any joint to override the preset"
-        return _report_errors(self, run)
-
-
-class MODDM_OT_bone_map_clear(bpy.types.Operator):
-    """Forget the bones chosen by hand on the target rig: the preset maps it again"""
-    bl_idname = "moddm.bone_map_clear"
-    bl_label = "Clear bone map"
-    bl_options = {'REGISTER', 'UNDO'}
-
-    def execute(self, context):
-        def run():
-            obj = _target_armature(context)
-            obj.moddm_bones.clear()
-            return f"bone map of '{obj.name}' cleared"
         return _report_errors(self, run)
 
 
@@ -529,4 +521,4 @@ def _window_region(area):
 
 classes = (MODDM_OT_generate, MODDM_OT_continue_action, MODDM_OT_fill_gap, MODDM_OT_regenerate_range,
            MODDM_OT_segment_add, MODDM_OT_segment_remove, MODDM_OT_create_reference_armature, MODDM_OT_retarget_action,
-           MODDM_OT_bone_map_edit, MODDM_OT_bone_map_clear, MODDM_OT_save_rig_preset, MODDM_OT_check_rig_preset)
+           MODDM_OT_bone_map, MODDM_OT_save_rig_preset, MODDM_OT_check_rig_preset)

@@ -196,11 +196,11 @@ class MODDM_PT_rig(_SubPanel, bpy.types.Panel):
             layout.label(text="Pick the target armature above", icon='INFO')
             return
         try:
-            binding = operators.binding_for(obj, settings)
-            chosen, note = binding.mapping, binding.report()
-        except ModdmError as error:
-            chosen, note = {}, str(error)
-        layout.label(text=note[:120], icon='BONE_DATA')
+            chosen = operators.binding_for(obj, settings).mapping
+            note = f"{len(chosen)}/{len(native.Skeleton().joint_names)} joints mapped"
+        except ModdmError:  # Generate reports why in full
+            chosen, note = {}, "Not mapped: pick bones below"
+        layout.label(text=note, icon='BONE_DATA')
         column = layout.column(align=True)
         edits = {item.joint: item for item in obj.moddm_bones}
         for j, joint in enumerate(native.Skeleton().joint_names):
@@ -215,9 +215,9 @@ class MODDM_PT_rig(_SubPanel, bpy.types.Panel):
                 split.label(text=chosen.get(j, "-"))
         row = layout.row(align=True)
         if edits:
-            row.operator("moddm.bone_map_clear", icon='X')
+            row.operator("moddm.bone_map", text="Clear bone map", icon='X').mode = 'CLEAR'
         else:
-            row.operator("moddm.bone_map_edit", icon='GREASEPENCIL')
+            row.operator("moddm.bone_map", text="Edit bone map", icon='GREASEPENCIL').mode = 'EDIT'
         row.operator("moddm.save_rig_preset", icon='FILE_TICK')
         box = layout.box()
         box.prop(settings, "retarget_source")
