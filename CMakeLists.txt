@@ -10,7 +10,7 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(MODDM_BUILD_TESTS "Build the GoogleTest suites" ON)
-option(MODDM_BUILD_FUZZ "Build the libFuzzer BVH target (needs clang)" OFF)
+option(MODDM_BUILD_FUZZ "Build the libFuzzer targets with clang++ (native/fuzz) and run them in ctest" ON)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(nlohmann_json 3 REQUIRED)

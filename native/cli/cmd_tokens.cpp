@@ -11,6 +11,7 @@
 #include "models/vqvae.h"
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
+#include "motion/token_file.h"
 #include "training/train_vq.h"
 
 namespace fs = std::filesystem;
@@ -19,39 +20,6 @@ namespace {
 
 bool ends_with(const std::string& s, const std::string& suffix) {
   return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
-}
-
-std::vector<int64_t> read_tokens(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("cannot read " + path);
-  std::vector<int64_t> tokens;
-  if (ends_with(path, ".json")) {
-    nlohmann::json j;
-    try {
-      in >> j;
-    } catch (const nlohmann::json::exception& e) {
-      throw std::runtime_error(path + " is not valid JSON: " + e.what());
-    }
-    const nlohmann::json& list = j.is_object() ? j.value("tokens", nlohmann::json()) : j;
-    if (!list.is_array()) throw std::runtime_error(path + ": expected {\"tokens\": [...]} or a JSON array");
-    for (const auto& t : list) {
-      if (!t.is_number_integer()) throw std::runtime_error(path + ": tokens must be integers");
-      tokens.push_back(t.get<int64_t>());
-    }
-  } else {
-    std::string word;
-    while (in >> word) {
-      try {
-        size_t used = 0;
-        tokens.push_back(std::stoll(word, &used));
-        if (used != word.size()) throw std::invalid_argument("");
-      } catch (const std::logic_error&) {
-        throw std::runtime_error(path + ": '" + word + "' is not a token index (whole numbers separated by spaces)");
-      }
-    }
-  }
-  if (tokens.empty()) throw std::runtime_error(path + " holds no tokens");
-  return tokens;
 }
 
 int encode(const std::vector<std::string>& argv) {
@@ -91,7 +59,7 @@ int decode(const std::vector<std::string>& argv) {
     throw std::invalid_argument("usage: moddm tokens decode --model DIR tokens.txt|json out.npy [--joints j.npy]");
   moddm::configure_torch_threads(args.get_int("threads", 2));
   auto tokenizer = moddm::MotionTokenizer::load(args.require("model"));
-  std::vector<int64_t> tokens = read_tokens(args.positional()[0]);
+  std::vector<int64_t> tokens = moddm::read_token_file(args.positional()[0]);
   for (int64_t t : tokens)
     if (t < 0 || t >= tokenizer.codebook_size())
       throw std::runtime_error("token " + std::to_string(t) + " is outside the model's codebook [0, " +

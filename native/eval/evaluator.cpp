@@ -67,12 +67,6 @@ torch::Tensor bigru_summary(torch::nn::GRU& gru, const torch::Tensor& x, const t
   return torch::cat({h[0], h[1]}, 1);
 }
 
-std::string trim(const std::string& s) {
-  size_t b = s.find_first_not_of(" \t\r\n");
-  if (b == std::string::npos) return {};
-  return s.substr(b, s.find_last_not_of(" \t\r\n") - b + 1);
-}
-
 }  // namespace
 
 // ---------------------------------------------------------------------------------------------------- config
@@ -188,42 +182,6 @@ torch::Tensor evaluator_std(const torch::Tensor& dataset_std) {
   return s;
 }
 
-std::unordered_map<std::string, ClipLabels> read_clip_labels(const std::string& dataset_dir) {
-  std::string path = (fs::path(dataset_dir) / "labels.tsv").string();
-  std::ifstream in(path);
-  if (!in)
-    throw std::runtime_error("missing " + path + "; the evaluator's classifier needs the dataset's action and "
-                             "style labels (written by `moddm prepare`)");
-  std::string line;
-  if (!std::getline(in, line)) throw std::runtime_error(path + " is empty");
-  std::vector<std::string> header;
-  {
-    std::stringstream ss(line);
-    std::string col;
-    while (std::getline(ss, col, '\t')) header.push_back(trim(col));
-  }
-  auto column = [&](const std::string& name) {
-    auto it = std::find(header.begin(), header.end(), name);
-    if (it == header.end()) throw std::runtime_error(path + ": header lacks the column '" + name + "'");
-    return static_cast<size_t>(it - header.begin());
-  };
-  size_t id_col = column("id"), content_col = column("content"), style_col = column("style");
-  std::unordered_map<std::string, ClipLabels> labels;
-  int line_no = 1;
-  while (std::getline(in, line)) {
-    ++line_no;
-    if (trim(line).empty()) continue;
-    std::vector<std::string> cells;
-    std::stringstream ss(line);
-    std::string cell;
-    while (std::getline(ss, cell, '\t')) cells.push_back(trim(cell));
-    if (cells.size() <= std::max({id_col, content_col, style_col}))
-      throw std::runtime_error(path + ":" + std::to_string(line_no) + ": expected " + std::to_string(header.size()) +
-                               " tab-separated columns, got " + std::to_string(cells.size()));
-    labels[cells[id_col]] = {cells[content_col], cells[style_col]};
-  }
-  return labels;
-}
 
 std::pair<int64_t, int64_t> caption_rows(const MotionClip& clip, const Caption& caption) {
   if (caption.whole_clip()) return {0, clip.length};
@@ -233,11 +191,6 @@ std::pair<int64_t, int64_t> caption_rows(const MotionClip& clip, const Caption& 
   return {b, e};
 }
 
-const ClipLabels* find_clip_labels(const std::unordered_map<std::string, ClipLabels>& labels, const std::string& id) {
-  auto it = labels.find(id);
-  if (it == labels.end() && !id.empty() && id[0] == 'M') it = labels.find(id.substr(1));
-  return it == labels.end() ? nullptr : &it->second;
-}
 
 namespace {
 

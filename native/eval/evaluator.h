@@ -85,14 +85,6 @@ inline constexpr int kEvaluatorFormatVersion = 1;
 // Dataset std with the root (0:4) and foot-contact (259:263) dims divided by 5, as Guo et al.'s evaluator.
 torch::Tensor evaluator_std(const torch::Tensor& dataset_std);
 
-// labels.tsv: id -> (content, style). Mirrored ids (M prefix) fall back to their source's labels.
-struct ClipLabels {
-  std::string action, style;
-};
-std::unordered_map<std::string, ClipLabels> read_clip_labels(const std::string& dataset_dir);
-// The labels of a clip id, or of its source for a mirrored "M<id>"; nullptr when neither has a row.
-const ClipLabels* find_clip_labels(const std::unordered_map<std::string, ClipLabels>& labels, const std::string& id);
-
 // Rows of a clip that a caption describes: its [start, end) seconds at 20 fps, or the whole clip (also when the
 // segment is shorter than 4 rows).
 std::pair<int64_t, int64_t> caption_rows(const MotionClip& clip, const Caption& caption);

@@ -1,14 +1,68 @@
-# libFuzzer targets for the BVH and ASF/AMC parsers; need clang (-DCMAKE_CXX_COMPILER=clang++ -DMODDM_BUILD_FUZZ=ON).
-# The parsers are compiled here, not linked from moddm_motion, so that they carry the fuzzer's
-# coverage instrumentation and the sanitizers.
-foreach(target bvh asf_amc)
-  set(sources fuzz_${target}.cpp ${CMAKE_CURRENT_SOURCE_DIR}/../motion/bvh.cpp)
-  if(target STREQUAL "asf_amc")
-    list(APPEND sources ${CMAKE_CURRENT_SOURCE_DIR}/../motion/asf_amc.cpp)
+# libFuzzer targets for the parsers of outside input: BVH, ASF/AMC, .npy, token files, a prepared data set's
+# text files (captions, labels.tsv, split lists) and tokenizer model directories (manifest and weight archive).
+# They need clang. Inside the main (gcc) build this folder is built as its own project with clang++ into
+# build/fuzz, and each target runs for MODDM_FUZZ_SECONDS from its seeds as a ctest test (label fuzz).
+# The parsers are compiled here, not linked from the moddm libraries, so that they carry the fuzzer's coverage
+# instrumentation and the sanitizers (ASan + UBSan).
+cmake_minimum_required(VERSION 3.18)
+
+if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
+  set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files model_dir)
+  set(MODDM_FUZZ_SECONDS 60 CACHE STRING "seconds each libFuzzer target runs in the test suite")
+  find_program(MODDM_CLANGXX NAMES clang++ clang++-14)
+  if(NOT MODDM_CLANGXX)
+    # Shown as skipped, so that scripts/test.sh fails rather than passing without the fuzz runs.
+    add_test(NAME fuzz_needs_clang COMMAND ${CMAKE_COMMAND} -E echo "SKIP: no clang++ for the libFuzzer targets")
+    set_tests_properties(fuzz_needs_clang PROPERTIES LABELS fuzz SKIP_REGULAR_EXPRESSION "SKIP:")
+    return()
   endif()
-  add_executable(fuzz_${target} ${sources})
-  target_include_directories(fuzz_${target} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/..)
-  target_compile_options(fuzz_${target} PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -g)
-  target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer,address,undefined)
-  target_link_libraries(fuzz_${target} PRIVATE Eigen3::Eigen)
-endforeach()
+  include(ExternalProject)
+  ExternalProject_Add(moddm_fuzz
+    SOURCE_DIR ${CMAKE_CURRENT_SOURCE_DIR}
+    BINARY_DIR ${CMAKE_BINARY_DIR}/fuzz
+    CMAKE_ARGS -DCMAKE_CXX_COMPILER=${MODDM_CLANGXX} -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH=${CMAKE_PREFIX_PATH}
+    BUILD_ALWAYS ON
+    INSTALL_COMMAND "")
+  foreach(target ${MODDM_FUZZ_TARGETS})
+    set(corpus ${CMAKE_BINARY_DIR}/fuzz/corpus/${target})
+    file(MAKE_DIRECTORY ${corpus})
+    set(options "")
+    if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
+      list(APPEND options -dict=${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
+    endif()
+    if(target STREQUAL "model_dir")
+      list(APPEND options -detect_leaks=0)  # LibTorch keeps caches of its own that LeakSanitizer would report
+    endif()
+    # New inputs go to the build tree's corpus; the seeds in the source tree stay as committed.
+    add_test(NAME fuzz_${target}
+      COMMAND ${CMAKE_BINARY_DIR}/fuzz/fuzz_${target} -max_total_time=${MODDM_FUZZ_SECONDS} -timeout=20
+              -rss_limit_mb=3072 -print_final_stats=1 ${options} ${corpus} ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}
+      WORKING_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+    set_tests_properties(fuzz_${target} PROPERTIES LABELS fuzz TIMEOUT 900)
+  endforeach()
+  return()
+endif()
+
+project(moddm_fuzz LANGUAGES CXX)
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(Torch REQUIRED)
+set(native ${CMAKE_CURRENT_SOURCE_DIR}/..)
+
+function(fuzz_target name)
+  add_executable(fuzz_${name} fuzz_${name}.cpp ${ARGN})
+  target_include_directories(fuzz_${name} PRIVATE ${native} ${CMAKE_CURRENT_SOURCE_DIR})
+  target_compile_options(fuzz_${name} PRIVATE -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=undefined -g -O1)
+  target_link_options(fuzz_${name} PRIVATE -fsanitize=fuzzer,address,undefined)
+  target_link_libraries(fuzz_${name} PRIVATE Eigen3::Eigen nlohmann_json::nlohmann_json)
+endfunction()
+
+fuzz_target(bvh ${native}/motion/bvh.cpp)
+fuzz_target(asf_amc ${native}/motion/bvh.cpp ${native}/motion/asf_amc.cpp)
+fuzz_target(npy ${native}/motion/npy.cpp)
+fuzz_target(tokens ${native}/motion/token_file.cpp)
+fuzz_target(dataset_files ${native}/motion/dataset_files.cpp)
+fuzz_target(model_dir ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp)
+target_link_libraries(fuzz_model_dir PRIVATE ${TORCH_LIBRARIES})

@@ -102,6 +102,10 @@ TensorMap load_tensors(const std::string& path) {
     throw std::runtime_error("weight file " + path + " is truncated or corrupt (" +
                              std::string(e.what_without_backtrace()).substr(0, 200) +
                              "); copy the model again or re-export it");
+  } catch (const std::exception& e) {
+    // A damaged archive can also fail in TorchScript's type parser (torch::jit::ErrorReport, found by fuzz_model_dir).
+    throw std::runtime_error("weight file " + path + " is truncated or corrupt (" + std::string(e.what()).substr(0, 200) +
+                             "); copy the model again or re-export it");
   }
   return out;
 }

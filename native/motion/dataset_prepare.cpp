@@ -20,6 +20,7 @@
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
 #include "motion/skeleton_map.h"
+#include "motion/text_util.h"
 #include "text/captions.h"
 #include "text/pos_tagger.h"
 
@@ -68,13 +69,6 @@ uint64_t fnv1a(const std::string& s, uint64_t seed) {
   h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ull;
   h = (h ^ (h >> 27)) * 0x94d049bb133111ebull;
   return h ^ (h >> 31);
-}
-
-std::string trim(const std::string& s) {
-  size_t b = s.find_first_not_of(" \t\r\n");
-  if (b == std::string::npos) return {};
-  size_t e = s.find_last_not_of(" \t\r\n");
-  return s.substr(b, e - b + 1);
 }
 
 // One CSV or TSV record; CSV fields may be double-quoted with "" escapes.

@@ -1,5 +1,6 @@
 #include "motion/npy.h"
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <sstream>
@@ -112,11 +113,17 @@ NpyArray read_npy(const std::string& path) {
       fail(path, "malformed shape in .npy header");
     }
   }
-  const int64_t count = array.size();
   in.seekg(0, std::ios::end);
   const int64_t available = static_cast<int64_t>(in.tellg()) - static_cast<int64_t>(10 + (major == 1 ? 0 : 2) + header_len);
-  if (count < 0 || available < count * static_cast<int64_t>(item))
-    fail(path, "truncated data: header promises " + std::to_string(count) + " values");
+  // The shape's product, checked against what the file holds as it grows: a forged shape must not overflow it.
+  const int64_t capacity = std::max<int64_t>(available, 0) / static_cast<int64_t>(item);
+  const bool empty = std::find(array.shape.begin(), array.shape.end(), 0) != array.shape.end();
+  int64_t count = empty ? 0 : 1;
+  for (int64_t d : array.shape) {
+    if (empty) break;
+    if (count > capacity / d) fail(path, "truncated data: the header's shape promises more values than the file holds");
+    count *= d;
+  }
   in.seekg(10 + (major == 1 ? 0 : 2) + header_len);
   array.data.resize(static_cast<size_t>(count));
   if (item == 8) {

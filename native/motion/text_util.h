@@ -24,6 +24,13 @@ inline std::string quoted(std::string_view token) {
   return out + "'";
 }
 
+// Without leading and trailing blanks (spaces, tabs, CR, LF).
+inline std::string trim(const std::string& s) {
+  const size_t b = s.find_first_not_of(" \t\r\n");
+  if (b == std::string::npos) return {};
+  return s.substr(b, s.find_last_not_of(" \t\r\n") - b + 1);
+}
+
 inline std::string lower(std::string_view s) {
   std::string out(s);
   for (char& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));

@@ -10,34 +10,11 @@
 #include <stdexcept>
 
 #include "motion/npy.h"
+#include "motion/text_util.h"
 
 namespace fs = std::filesystem;
 
 namespace moddm {
-namespace {
-
-std::string trim(const std::string& s) {
-  size_t b = s.find_first_not_of(" \t\r\n");
-  if (b == std::string::npos) return {};
-  size_t e = s.find_last_not_of(" \t\r\n");
-  return s.substr(b, e - b + 1);
-}
-
-double parse_seconds(const std::string& text, const std::string& path, int line) {
-  std::string t = trim(text);
-  if (t == "nan" || t == "NaN") return 0.0;  // a few HumanML3D caption files write nan for "whole clip"
-  try {
-    size_t used = 0;
-    double v = std::stod(t, &used);
-    if (used != t.size() || !std::isfinite(v) || v < 0) throw std::invalid_argument("");
-    return v;
-  } catch (const std::logic_error&) {
-    throw std::runtime_error(path + ":" + std::to_string(line) + ": start/end time '" + t +
-                             "' is not a non-negative number of seconds; expected `caption#tokens#start#end`");
-  }
-}
-
-}  // namespace
 
 torch::Tensor read_feature_stats(const std::string& path, bool positive) {
   if (!fs::exists(path))
@@ -61,78 +38,8 @@ torch::Tensor read_feature_stats(const std::string& path, bool positive) {
   return t;
 }
 
-std::vector<std::string> read_split_ids(const std::string& dir, const std::string& split) {
-  std::string path = (fs::path(dir) / (split + ".txt")).string();
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("missing split file " + path + "; expected one clip id per line");
-  std::vector<std::string> ids;
-  std::string line;
-  while (std::getline(in, line)) {
-    line = trim(line);
-    if (!line.empty()) ids.push_back(line);
-  }
-  if (ids.empty()) throw std::runtime_error("split file " + path + " lists no clips");
-  return ids;
-}
 
-std::vector<Caption> read_captions(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("missing caption file " + path);
-  std::vector<Caption> captions;
-  std::string line;
-  int number = 0;
-  while (std::getline(in, line)) {
-    ++number;
-    if (trim(line).empty()) continue;
-    std::vector<std::string> parts;
-    std::stringstream ss(line);
-    std::string part;
-    while (std::getline(ss, part, '#')) parts.push_back(part);
-    if (parts.size() != 4)
-      throw std::runtime_error(path + ":" + std::to_string(number) + ": expected 4 '#'-separated fields "
-                               "(caption#tokens#start#end), got " + std::to_string(parts.size()));
-    Caption c;
-    c.text = trim(parts[0]);
-    c.tagged_tokens = trim(parts[1]);
-    c.start_s = parse_seconds(parts[2], path, number);
-    c.end_s = parse_seconds(parts[3], path, number);
-    if (c.text.empty()) throw std::runtime_error(path + ":" + std::to_string(number) + ": empty caption");
-    if (!c.whole_clip() && c.end_s <= c.start_s)
-      throw std::runtime_error(path + ":" + std::to_string(number) + ": end time must be after start time");
-    captions.push_back(std::move(c));
-  }
-  if (captions.empty()) throw std::runtime_error(path + ": no captions");
-  return captions;
-}
 
-std::map<std::string, std::string> read_clip_sources(const std::string& dir) {
-  std::map<std::string, std::string> sources;
-  const std::string path = (fs::path(dir) / "labels.tsv").string();
-  std::ifstream in(path);
-  std::string line;
-  if (!in || !std::getline(in, line)) return sources;
-  const auto fields = [](const std::string& text) {
-    std::vector<std::string> out;
-    std::stringstream ss(text);
-    for (std::string field; std::getline(ss, field, '\t');) out.push_back(trim(field));
-    if (!text.empty() && text.back() == '\t') out.emplace_back();
-    return out;
-  };
-  const std::vector<std::string> header = fields(line);
-  const auto id_it = std::find(header.begin(), header.end(), "id");
-  const auto dataset_it = std::find(header.begin(), header.end(), "dataset");
-  if (id_it == header.end() || dataset_it == header.end()) return sources;
-  const size_t id_col = id_it - header.begin(), dataset_col = dataset_it - header.begin();
-  for (int number = 2; std::getline(in, line); ++number) {
-    if (trim(line).empty()) continue;
-    const std::vector<std::string> row = fields(line);
-    if (row.size() <= std::max(id_col, dataset_col))
-      throw std::runtime_error(path + ":" + std::to_string(number) + ": expected " + std::to_string(header.size()) +
-                               " tab-separated columns, found " + std::to_string(row.size()));
-    sources[row[id_col]] = row[dataset_col];
-  }
-  return sources;
-}
 
 SourceWeights parse_source_weights(const std::string& text) {
   SourceWeights weights;

@@ -10,18 +10,10 @@
 #include <string>
 #include <vector>
 
+#include "motion/dataset_files.h"
 #include "motion/skeleton.h"
 
 namespace moddm {
-
-// One caption line `text#word/POS ...#start#end`; start == end == 0 means the whole clip, else seconds.
-struct Caption {
-  std::string text;
-  std::string tagged_tokens;  // "word/POS word/POS ..."
-  double start_s = 0.0;
-  double end_s = 0.0;
-  bool whole_clip() const { return start_s == 0.0 && end_s == 0.0; }
-};
 
 struct MotionClip {
   std::string id;
@@ -76,12 +68,6 @@ class MotionDataset {
 
 // Reads a (263,) Mean.npy or Std.npy, checking shape and finiteness (and positivity for std).
 torch::Tensor read_feature_stats(const std::string& path, bool positive);
-// Reads DIR/<split>.txt: non-empty lines, trimmed.
-std::vector<std::string> read_split_ids(const std::string& dir, const std::string& split);
-// Parses a texts/<id>.txt file; throws naming the file and line on malformed input.
-std::vector<Caption> read_captions(const std::string& path);
-// DIR/labels.tsv's `dataset` column: clip id -> source name; empty when there is no such file or column.
-std::map<std::string, std::string> read_clip_sources(const std::string& dir);
 
 // How often training draws from each source, as `--source-weights bandai=0.6,cmu=0.4` gives it: names of the
 // prepared set's sources (labels.tsv's dataset column) with non-negative weights, normalised to sum to 1 when

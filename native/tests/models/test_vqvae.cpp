@@ -439,3 +439,18 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
   fs::remove_all(dir);
   EXPECT_NE(load_error().find("no model manifest"), std::string::npos) << load_error();
 }
+
+// fuzz_model_dir found a damaged archive that failed in TorchScript's type parser with a torch::jit::ErrorReport
+// ("Unknown type name '__tor'"), which escaped the loader's handling of c10::Error.
+TEST(ModelFile, DamagedArchiveFoundByTheFuzzerIsACorruptFileError) {
+  std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds/model_dir/regression_jit_error_report", std::ios::binary);
+  const std::string input((std::istreambuf_iterator<char>(in)), {});
+  const size_t marker = input.find("\n#WEIGHTS\n");
+  ASSERT_NE(marker, std::string::npos);
+  fs::path dir = temp_dir("fuzzed");
+  std::ofstream(dir / kVqManifest, std::ios::binary) << input.substr(0, marker);
+  std::ofstream(dir / kVqWeights, std::ios::binary) << input.substr(marker + 10);
+  const std::string error = error_of([&] { MotionTokenizer::load(dir.string()); });
+  EXPECT_NE(error.find((dir / kVqWeights).string() + " is truncated or corrupt"), std::string::npos) << error;
+  fs::remove_all(dir);
+}

@@ -1,0 +1,13 @@
+// Token files as `moddm tokens encode` writes them and `tokens decode` reads them: whole numbers separated by
+// blanks, or JSON ({"tokens": [...]} or a bare array) when the name ends in .json.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace moddm {
+
+// Throws std::runtime_error naming the file and what is wrong; an empty list is an error.
+std::vector<int64_t> read_token_file(const std::string& path);
+
+}  // namespace moddm
