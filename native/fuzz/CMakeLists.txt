@@ -38,7 +38,9 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
       COMMAND ${CMAKE_BINARY_DIR}/fuzz/fuzz_${target} -max_total_time=${MODDM_FUZZ_SECONDS} -timeout=20
               -rss_limit_mb=3072 -print_final_stats=1 ${options} ${corpus} ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}
       WORKING_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
-    set_tests_properties(fuzz_${target} PROPERTIES LABELS fuzz TIMEOUT 900)
+    # ASan's quarantine of freed memory, not live data, would pass the RSS limit when models of a few hundred MB
+    # (widths up to the config's limits) are built and freed input after input.
+    set_tests_properties(fuzz_${target} PROPERTIES LABELS fuzz TIMEOUT 900 ENVIRONMENT "ASAN_OPTIONS=quarantine_size_mb=64")
   endforeach()
   return()
 endif()
