@@ -11,13 +11,15 @@ namespace {
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
   args.allow_only(moddm::cli::with_token_search_flags(
-      {"data", "model", "iterations", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
+      {"data", "model", "iterations", "stop-after", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
        "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights"}));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
   o.iterations = args.get_int("iterations", int(o.iterations));
+  o.stop_after = args.get_int("stop-after", 0);
+  if (o.stop_after < 0) throw std::invalid_argument("--stop-after must be a step >= 0 (0: the end of --iterations)");
   o.batch = args.get_int("batch", int(o.batch));
   o.lr = args.get_double("lr", o.lr);
   o.warmup = args.get_int("warmup", int(o.warmup));
@@ -79,7 +81,7 @@ int run(const std::vector<std::string>& argv) {
 
 moddm::cli::RegisterCommand reg("train diffusion",
                                 "train the text-to-token diffusion: --data DIR --model DIR (holding a trained vqvae) "
-                                "[--iterations N] [--resume] [--word-dropout P (share of caption words read as <unk>; "
+                                "[--iterations N] [--stop-after STEP (stop there; --resume goes on)] [--resume] [--word-dropout P (share of caption words read as <unk>; "
                                 "0 by default, 0.05-0.1 for a new model)] ...",
                                 run);
 

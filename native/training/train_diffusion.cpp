@@ -473,7 +473,8 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   int64_t window_steps = 0;
   double ips = 0;
   int64_t step = state.step;
-  while (step < o.iterations) {
+  const int64_t last_step = o.stop_after > 0 ? std::min(o.stop_after, o.iterations) : o.iterations;
+  while (step < last_step) {
     if (o.stop && o.stop->load()) {
       result.interrupted = true;
       break;

@@ -64,6 +64,9 @@ struct TrainDiffusionOptions {
   // model should use about 0.05 to 0.1.
   double word_dropout = 0.0;
   int64_t iterations = 6000;
+  // Stops after this step (0: at the end); the learning-rate schedule still spans `iterations`, and the checkpoint
+  // written on stopping resumes exactly, so a long schedule can be trained in sessions.
+  int64_t stop_after = 0;
   int64_t batch = 64;
   double lr = 4e-4;
   int64_t warmup = 300;

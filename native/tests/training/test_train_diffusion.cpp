@@ -216,6 +216,59 @@ TEST(TrainDiffusion, InitFromStartsFromTheTrainedModelsWeightsAndVocabulary) {
   }
 }
 
+TEST(TrainDiffusion, StopAfterEndsEarlyAndTheResumeMatchesAStraightRun) {
+  TinySetup s;
+  const fs::path straight = s.root / "straight";
+  fs::create_directories(straight);
+  for (const char* f : {"vqvae.json", "vqvae.pt"}) fs::copy_file(s.model / f, straight / f);
+  auto o = s.options(30);
+  o.stop_after = 10;
+  EXPECT_EQ(train_diffusion(o).step, 10);
+  o.stop_after = 0;
+  o.resume = true;
+  EXPECT_EQ(train_diffusion(o).step, 30);
+  auto whole = s.options(30);
+  whole.model_dir = straight.string();
+  train_diffusion(whole);
+  Vocabulary v1, v2;
+  nlohmann::json m1, m2;
+  const auto a = model_file::module_tensors(*load_diffusion(s.model.string(), v1, m1));
+  const auto b = model_file::module_tensors(*load_diffusion(straight.string(), v2, m2));
+  for (const auto& [name, t] : a) EXPECT_TRUE(torch::equal(t, b.at(name))) << name;
+}
+
+TEST(TrainDiffusion, InitFromGrowsTheVocabularyByTheNewCaptionsWords) {
+  TinySetup s;
+  train_diffusion(s.options(20));
+  Vocabulary base_vocabulary;
+  nlohmann::json manifest;
+  const auto base = model_file::module_tensors(*load_diffusion(s.model.string(), base_vocabulary, manifest));
+  // New captions with a word the first model never saw.
+  for (int i = 0; i < 20; i += 2)
+    std::ofstream((s.data / "texts" / ("clip" + std::to_string(i) + ".txt")).string())
+        << "a person hops slowly#a/DET person/NOUN hop/VERB slowly/ADV#0.0#0.0\n";
+  const fs::path tuned = s.root / "tuned";
+  fs::create_directories(tuned);
+  for (const char* f : {"vqvae.json", "vqvae.pt"}) fs::copy_file(s.model / f, tuned / f);
+  auto o = s.options(1);
+  o.model_dir = tuned.string();
+  o.init_from = s.model.string();
+  o.lr = 1e-12;
+  train_diffusion(o);
+  Vocabulary vocabulary;
+  const auto after = model_file::module_tensors(*load_diffusion(tuned.string(), vocabulary, manifest));
+  ASSERT_EQ(vocabulary.size(), base_vocabulary.size() + 1);
+  EXPECT_EQ(vocabulary.word(base_vocabulary.size()), "hops");
+  for (int64_t id = 0; id < base_vocabulary.size(); ++id) EXPECT_EQ(vocabulary.word(id), base_vocabulary.word(id));
+  for (const auto& [name, t] : after) {
+    const torch::Tensor& before = base.at(name);
+    // The word embedding keeps the first model's rows and gains one.
+    const torch::Tensor kept = t.size(0) == before.size(0) ? t : t.narrow(0, 0, before.size(0));
+    EXPECT_TRUE(torch::allclose(kept, before, 1e-5, 1e-6)) << name;
+  }
+  EXPECT_EQ(after.at("text_encoder.words.weight").size(0), vocabulary.size());
+}
+
 TEST(TrainDiffusion, RejectsAModelDirectoryWithoutVqVae) {
   TinySetup s;
   auto o = s.options(10);
