@@ -1,15 +1,18 @@
 """Thin operators: gather settings, call generation/armature functions, report."""
 import json
+import os
 import time
 
 import bpy
-from bpy_extras.io_utils import ExportHelper
+import numpy
+from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Vector
 
 from . import editing, generation, job, keying, native, preferences, properties, readback
 from .armature import create_reference_armature
 from .native import ModdmError
-from .retarget import RigBinding, find_mapping, presets, read_preset
+from .retarget import RigBinding, find_mapping, presets, read_preset, vrm_overrides
+from .vrm import VrmError, read_humanoid
 
 
 def panel_preset(settings):
@@ -436,6 +439,69 @@ class MODDM_OT_bone_map(bpy.types.Operator):
         return _report_errors(self, run)
 
 
+def _humanoid(path):
+    try:
+        return read_humanoid(path)
+    except VrmError as error:
+        raise ModdmError(str(error)) from None
+
+
+def map_from_vrm(obj, path, humanoid=None):
+    """obj's bone map from the humanoid table of the VRM file it was imported from; the user's bones for joints
+    the table lacks stay. Returns the report: joints mapped, and why any are not."""
+    humanoid = _humanoid(path) if humanoid is None else humanoid
+    skeleton = native.Skeleton()
+    chosen, missing = vrm_overrides(humanoid, obj.data.bones.keys(), skeleton)
+    if not chosen:
+        raise ModdmError(f"VRM file '{path}': none of its humanoid nodes is a bone of '{obj.name}'; pick the file "
+                         "this avatar was imported from")
+    kept = overrides(obj)
+    obj.moddm_bones.clear()
+    for joint in skeleton.joint_names:
+        item = obj.moddm_bones.add()
+        item.joint, item.bone = joint, chosen.get(joint, kept.get(joint, ""))
+    text = f"bone map of '{obj.name}' from '{os.path.basename(path)}': {len(chosen)}/{skeleton.count} joints mapped"
+    return text + (f"; missing: {', '.join(missing)}" if missing else "")
+
+
+class MODDM_OT_vrm_bone_map(bpy.types.Operator, ImportHelper):
+    """Map the target rig from the humanoid bone table of the VRM file it was imported from (its bone names may
+    be anything)"""
+    bl_idname = "moddm.vrm_bone_map"
+    bl_label = "VRM file..."
+    bl_options = {'REGISTER', 'UNDO'}
+    filename_ext = ".vrm"
+    filter_glob: bpy.props.StringProperty(default="*.vrm;*.glb", options={'HIDDEN'})
+
+    def execute(self, context):
+        return _report_errors(self, lambda: map_from_vrm(_target_armature(context), self.filepath))
+
+
+class MODDM_OT_import_vrm(bpy.types.Operator, ImportHelper):
+    """Import a VRM avatar with Blender's glTF importer, make it the target and map its bones from the file's
+    humanoid table"""
+    bl_idname = "moddm.import_vrm"
+    bl_label = "Import VRM avatar"
+    bl_options = {'REGISTER', 'UNDO'}
+    filename_ext = ".vrm"
+    filter_glob: bpy.props.StringProperty(default="*.vrm", options={'HIDDEN'})
+
+    def execute(self, context):
+        def run():
+            humanoid = _humanoid(self.filepath)  # a file that is no VRM is refused before anything is imported
+            if not hasattr(numpy, "bool"):  # Blender 3.4's glTF importer uses numpy.bool, gone in numpy 1.24
+                numpy.bool = bool
+            before = set(bpy.data.objects)
+            if bpy.ops.import_scene.gltf(filepath=self.filepath) != {'FINISHED'}:
+                raise ModdmError(f"Blender's glTF importer could not import '{self.filepath}'")
+            armatures = [obj for obj in bpy.data.objects if obj not in before and obj.type == 'ARMATURE']
+            if not armatures:
+                raise ModdmError(f"VRM file '{self.filepath}' imported no armature")
+            context.scene.moddm.target = armatures[0]
+            return map_from_vrm(armatures[0], self.filepath, humanoid)
+        return _report_errors(self, run)
+
+
 def preset_json(binding, label):
     """The bound rig's joint -> bone map as a preset (the schema of native/data/presets), with the followers and
     properties of the preset it started from."""
@@ -521,4 +587,5 @@ def _window_region(area):
 
 classes = (MODDM_OT_generate, MODDM_OT_continue_action, MODDM_OT_fill_gap, MODDM_OT_regenerate_range,
            MODDM_OT_segment_add, MODDM_OT_segment_remove, MODDM_OT_create_reference_armature, MODDM_OT_retarget_action,
-           MODDM_OT_bone_map, MODDM_OT_save_rig_preset, MODDM_OT_check_rig_preset)
+           MODDM_OT_bone_map, MODDM_OT_save_rig_preset, MODDM_OT_check_rig_preset, MODDM_OT_vrm_bone_map,
+           MODDM_OT_import_vrm)

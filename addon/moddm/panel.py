@@ -105,6 +105,7 @@ class MODDM_PT_generate(bpy.types.Panel):
         else:
             layout.operator("moddm.generate", icon='PLAY')
         layout.operator("moddm.create_reference_armature", icon='ARMATURE_DATA')
+        layout.operator("moddm.import_vrm", icon='IMPORT')
 
 
 class MODDM_UL_segments(bpy.types.UIList):
@@ -219,6 +220,7 @@ class MODDM_PT_rig(_SubPanel, bpy.types.Panel):
         else:
             row.operator("moddm.bone_map", text="Edit bone map", icon='GREASEPENCIL').mode = 'EDIT'
         row.operator("moddm.save_rig_preset", icon='FILE_TICK')
+        layout.operator("moddm.vrm_bone_map", icon='FILEBROWSER')
         box = layout.box()
         box.prop(settings, "retarget_source")
         box.operator("moddm.retarget_action", icon='ACTION_TWEAK')

@@ -202,6 +202,23 @@ def find_mapping(bone_names, preset, skeleton, bones=None, world=None, free=None
     return mapping, preset, unmapped(mapping)
 
 
+def vrm_overrides(humanoid, bone_names, skeleton):
+    """({joint name: bone name}, [why each other joint is unmapped]) from a VRM humanoid table ({VRM bone: bone
+    name}, vrm.read_humanoid). The vrm preset lists each joint's VRM humanoid bone (hips, leftUpperArm, ...) among
+    its names, so that correspondence is kept once, as data."""
+    names = presets()["VRM"]["joints"]
+    chosen, missing = {}, []
+    for joint in skeleton.joint_names:
+        vrm_bone = next((name for name in names.get(joint, []) if name in humanoid), None)
+        if vrm_bone is None:
+            missing.append(f"{joint} (not in the humanoid table)")
+        elif humanoid[vrm_bone] not in bone_names:
+            missing.append(f"{joint} ({vrm_bone}'s node '{humanoid[vrm_bone]}' is no bone of the armature)")
+        else:
+            chosen[joint] = humanoid[vrm_bone]
+    return chosen, missing
+
+
 # Constraints that set a bone's rotation or place from other bones, overriding its own keys.
 _DRIVING = {'COPY_TRANSFORMS', 'COPY_ROTATION', 'CHILD_OF', 'DAMPED_TRACK', 'TRACK_TO', 'LOCKED_TRACK', 'STRETCH_TO',
             'IK', 'ARMATURE', 'TRANSFORM'}
