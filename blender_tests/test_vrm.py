@@ -1,5 +1,5 @@
-"""VRM avatars mapped from their humanoid bone table: a rig with Japanese bone names no preset knows (and skirt
-chains hanging from the hips like extra legs) is exported by Blender's glTF exporter, a VRM 0.x or 1.0 humanoid
+"""VRM avatars mapped from their humanoid bone table: a rig with Japanese bone names no preset knows (and coat
+tails that the shape mapping takes for legs) is exported by Blender's glTF exporter, a VRM 0.x or 1.0 humanoid
 extension is written into the glb's JSON chunk (which makes it a .vrm), it is imported back, mapped from the table
 and keyed with a generated walk; plus the reader's messages for files that are no VRM."""
 import json
@@ -43,8 +43,8 @@ CHAINS = [("spine1", "spine2"), ("spine2", "spine3"), ("spine3", "neck"), ("neck
 
 
 def build_avatar():
-    """The reference skeleton at 1.1 times its size under Japanese bone names, with a three-bone skirt chain at
-    each side of the hips going down as a leg does."""
+    """The reference skeleton at 1.1 times its size under Japanese bone names, with a three-bone coat tail at
+    each side behind the hips, going down further than the legs' thighs."""
     data = bpy.data.armatures.new("アバター")
     obj = bpy.data.objects.new("アバター", data)
     bpy.context.scene.collection.objects.link(obj)
@@ -61,13 +61,13 @@ def build_avatar():
     for j, bone in bones.items():
         if skeleton.parents[j] >= 0:
             bone.parent = bones[skeleton.parents[j]]
-    hips = heads[0]
-    for side, x in (("左", 0.14), ("右", -0.14)):
+    drops = (0.0, 0.5, 0.7, 0.85)  # below the hips; its second bone starts lower than the knee
+    for side, x in (("左", 0.12), ("右", -0.12)):
         parent = bones[0]
         for k in range(3):
-            bone = data.edit_bones.new(f"スカート{side}{k + 1}")
-            bone.head = Vector(hips + (x, -0.1, -0.12 * k))
-            bone.tail = Vector(hips + (x * 1.1, -0.12, -0.12 * (k + 1)))
+            bone = data.edit_bones.new(f"コート{side}{k + 1}")
+            bone.head = Vector(heads[0] + (x, 0.12, -drops[k]))
+            bone.tail = Vector(heads[0] + (x, 0.14, -drops[k + 1]))
             bone.parent = parent
             parent = bone
     bpy.ops.object.mode_set(mode='OBJECT')
@@ -177,6 +177,8 @@ def test_vrm1_picked_in_bone_map():
         obj = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
         settings = bpy.context.scene.moddm
         settings.target = obj
+        by_shape = binding_for(obj, settings)  # without the table: no preset's names, so the shape, fooled
+        assert by_shape.preset == 'SHAPE' and by_shape.mapping[skeleton.joint_names.index("left_hip")] == "コート左1"
         assert bpy.ops.moddm.vrm_bone_map(filepath=path) == {'FINISHED'}
         from moddm.operators import map_from_vrm, overrides
         assert overrides(obj) == {joint: name for joint, (name, _) in AVATAR.items()}
