@@ -464,27 +464,28 @@ def map_from_vrm(obj, path, humanoid=None):
     return text + (f"; missing: {', '.join(missing)}" if missing else "")
 
 
-class MODDM_OT_vrm_bone_map(bpy.types.Operator, ImportHelper):
+class _VrmFile(ImportHelper):
+    """A .vrm chosen in the file browser."""
+    bl_options = {'REGISTER', 'UNDO'}
+    filename_ext = ".vrm"
+    filter_glob: bpy.props.StringProperty(default="*.vrm", options={'HIDDEN'})
+
+
+class MODDM_OT_vrm_bone_map(bpy.types.Operator, _VrmFile):
     """Map the target rig from the humanoid bone table of the VRM file it was imported from (its bone names may
     be anything)"""
     bl_idname = "moddm.vrm_bone_map"
     bl_label = "VRM file..."
-    bl_options = {'REGISTER', 'UNDO'}
-    filename_ext = ".vrm"
-    filter_glob: bpy.props.StringProperty(default="*.vrm;*.glb", options={'HIDDEN'})
 
     def execute(self, context):
         return _report_errors(self, lambda: map_from_vrm(_target_armature(context), self.filepath))
 
 
-class MODDM_OT_import_vrm(bpy.types.Operator, ImportHelper):
+class MODDM_OT_import_vrm(bpy.types.Operator, _VrmFile):
     """Import a VRM avatar with Blender's glTF importer, make it the target and map its bones from the file's
     humanoid table"""
     bl_idname = "moddm.import_vrm"
     bl_label = "Import VRM avatar"
-    bl_options = {'REGISTER', 'UNDO'}
-    filename_ext = ".vrm"
-    filter_glob: bpy.props.StringProperty(default="*.vrm", options={'HIDDEN'})
 
     def execute(self, context):
         def run():
