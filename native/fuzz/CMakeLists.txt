@@ -1,5 +1,6 @@
 # libFuzzer targets for the parsers of outside input: BVH, ASF/AMC, .npy, token files, a prepared data set's
-# text files (captions, labels.tsv, split lists) and tokenizer model directories (manifest and weight archive).
+# text files (captions, labels.tsv, split lists), a source folder's captions.tsv and files.tsv, and tokenizer
+# model directories (manifest and weight archive).
 # They need clang. Inside the main (gcc) build this folder is built as its own project with clang++ into
 # build/fuzz, and each target runs for MODDM_FUZZ_SECONDS from its seeds as a ctest test (label fuzz).
 # The parsers are compiled here, not linked from the moddm libraries, so that they carry the fuzzer's coverage
@@ -7,7 +8,7 @@
 cmake_minimum_required(VERSION 3.18)
 
 if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
-  set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files model_dir)
+  set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files source_tables model_dir)
   set(MODDM_FUZZ_SECONDS 60 CACHE STRING "seconds each libFuzzer target runs in the test suite")
   find_program(MODDM_CLANGXX NAMES clang++ clang++-14)
   if(NOT MODDM_CLANGXX)
@@ -66,5 +67,6 @@ fuzz_target(asf_amc ${native}/motion/bvh.cpp ${native}/motion/asf_amc.cpp)
 fuzz_target(npy ${native}/motion/npy.cpp)
 fuzz_target(tokens ${native}/motion/token_file.cpp)
 fuzz_target(dataset_files ${native}/motion/dataset_files.cpp)
+fuzz_target(source_tables ${native}/motion/source_tables.cpp)
 fuzz_target(model_dir ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp)
 target_link_libraries(fuzz_model_dir PRIVATE ${TORCH_LIBRARIES})
