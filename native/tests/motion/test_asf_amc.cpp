@@ -8,6 +8,7 @@
 #include <fstream>
 #include <iterator>
 #include <set>
+#include <stdexcept>
 
 #include "cmu_test_data.h"
 #include "motion/asf_amc.h"
@@ -156,7 +157,9 @@ namespace {
 
 // The fuzzing seed: a two-bone ASF in CMU's layout and a two-frame AMC, split at the "# AMC" line.
 std::pair<std::string, std::string> seed() {
-  std::ifstream in(std::string(MODDM_SOURCE_DIR) + "/native/fuzz/seeds/two_bones.asf_amc");
+  const std::string path = std::string(MODDM_SOURCE_DIR) + "/native/fuzz/seeds/asf_amc/two_bones.asf_amc";
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error("the fuzzing seed " + path + " is missing");
   const std::string text{std::istreambuf_iterator<char>(in), {}};
   const size_t marker = text.find("\n# AMC\n");
   return {text.substr(0, marker + 1), text.substr(marker + 7)};

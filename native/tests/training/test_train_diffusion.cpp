@@ -58,6 +58,14 @@ struct TinySetup {
   }
   ~TinySetup() { fs::remove_all(root); }
 
+  // A model directory holding only this setup's VQ-VAE, for a second training run.
+  fs::path tokenizer_copy(const std::string& name) const {
+    const fs::path dir = root / name;
+    fs::create_directories(dir);
+    for (const char* f : {"vqvae.json", "vqvae.pt"}) fs::copy_file(model / f, dir / f);
+    return dir;
+  }
+
   TrainDiffusionOptions options(int64_t iterations) const {
     TrainDiffusionOptions o;
     o.data_dir = data.string();
@@ -180,9 +188,7 @@ TEST(TrainDiffusion, InitFromStartsFromTheTrainedModelsWeightsAndVocabulary) {
   nlohmann::json manifest;
   MotionDiffusion base = load_diffusion(s.model.string(), base_vocabulary, manifest);
 
-  const fs::path tuned = s.root / "tuned";
-  fs::create_directories(tuned);
-  for (const char* f : {"vqvae.json", "vqvae.pt"}) fs::copy_file(s.model / f, tuned / f);
+  const fs::path tuned = s.tokenizer_copy("tuned");
   auto o = s.options(1);
   o.model_dir = tuned.string();
   o.init_from = s.model.string();
@@ -218,9 +224,7 @@ TEST(TrainDiffusion, InitFromStartsFromTheTrainedModelsWeightsAndVocabulary) {
 
 TEST(TrainDiffusion, StopAfterEndsEarlyAndTheResumeMatchesAStraightRun) {
   TinySetup s;
-  const fs::path straight = s.root / "straight";
-  fs::create_directories(straight);
-  for (const char* f : {"vqvae.json", "vqvae.pt"}) fs::copy_file(s.model / f, straight / f);
+  const fs::path straight = s.tokenizer_copy("straight");
   auto o = s.options(30);
   o.stop_after = 10;
   EXPECT_EQ(train_diffusion(o).step, 10);
@@ -247,9 +251,7 @@ TEST(TrainDiffusion, InitFromGrowsTheVocabularyByTheNewCaptionsWords) {
   for (int i = 0; i < 20; i += 2)
     std::ofstream((s.data / "texts" / ("clip" + std::to_string(i) + ".txt")).string())
         << "a person hops slowly#a/DET person/NOUN hop/VERB slowly/ADV#0.0#0.0\n";
-  const fs::path tuned = s.root / "tuned";
-  fs::create_directories(tuned);
-  for (const char* f : {"vqvae.json", "vqvae.pt"}) fs::copy_file(s.model / f, tuned / f);
+  const fs::path tuned = s.tokenizer_copy("tuned");
   auto o = s.options(1);
   o.model_dir = tuned.string();
   o.init_from = s.model.string();
