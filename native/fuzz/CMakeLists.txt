@@ -28,16 +28,20 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
     set(corpus ${CMAKE_BINARY_DIR}/fuzz/corpus/${target})
     file(MAKE_DIRECTORY ${corpus})
     set(options "")
+    set(rss_limit_mb 3072)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
       list(APPEND options -dict=${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
     endif()
     if(target STREQUAL "model_dir")
       list(APPEND options -detect_leaks=0)  # LibTorch keeps caches of its own that LeakSanitizer would report
+      # LibTorch's unpickler sizes a string by the length the archive claims (up to 4 GiB) before reading it; the read
+      # then fails and load_tensors reports the file as corrupt. The limit lets such inputs reach that error.
+      set(rss_limit_mb 8192)
     endif()
     # New inputs go to the build tree's corpus; the seeds in the source tree stay as committed.
     add_test(NAME fuzz_${target}
       COMMAND ${CMAKE_BINARY_DIR}/fuzz/fuzz_${target} -max_total_time=${MODDM_FUZZ_SECONDS} -timeout=20
-              -rss_limit_mb=3072 -print_final_stats=1 ${options} ${corpus} ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}
+              -rss_limit_mb=${rss_limit_mb} -malloc_limit_mb=${rss_limit_mb} -print_final_stats=1 ${options} ${corpus} ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}
       WORKING_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
     # ASan's quarantine of freed memory, not live data, would pass the RSS limit when models of a few hundred MB
     # (widths up to the config's limits) are built and freed input after input.
