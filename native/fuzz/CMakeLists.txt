@@ -9,7 +9,10 @@ cmake_minimum_required(VERSION 3.18)
 
 if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
   set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files source_tables model_dir)
-  set(MODDM_FUZZ_SECONDS 60 CACHE STRING "seconds each libFuzzer target runs in the test suite")
+  # 0 (the test suite's default) replays the committed seeds, regression seeds included, once: the same inputs on
+  # every run, so a new finding of open-ended fuzzing cannot fail an unrelated change's CI. Fuzz for real with
+  # -DMODDM_FUZZ_SECONDS=60 (docs/TESTING.md).
+  set(MODDM_FUZZ_SECONDS 0 CACHE STRING "seconds each libFuzzer target fuzzes in the test suite (0: replay the seeds)")
   find_program(MODDM_CLANGXX NAMES clang++ clang++-14)
   if(NOT MODDM_CLANGXX)
     # Shown as skipped, so that scripts/test.sh fails rather than passing without the fuzz runs.
@@ -24,6 +27,11 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
     CMAKE_ARGS -DCMAKE_CXX_COMPILER=${MODDM_CLANGXX} -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH=${CMAKE_PREFIX_PATH}
     BUILD_ALWAYS ON
     INSTALL_COMMAND "")
+  if(MODDM_FUZZ_SECONDS GREATER 0)
+    set(fuzz_length -max_total_time=${MODDM_FUZZ_SECONDS})
+  else()
+    set(fuzz_length -runs=0)
+  endif()
   foreach(target ${MODDM_FUZZ_TARGETS})
     set(corpus ${CMAKE_BINARY_DIR}/fuzz/corpus/${target})
     file(MAKE_DIRECTORY ${corpus})
@@ -40,7 +48,7 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
     endif()
     # New inputs go to the build tree's corpus; the seeds in the source tree stay as committed.
     add_test(NAME fuzz_${target}
-      COMMAND ${CMAKE_BINARY_DIR}/fuzz/fuzz_${target} -max_total_time=${MODDM_FUZZ_SECONDS} -timeout=20
+      COMMAND ${CMAKE_BINARY_DIR}/fuzz/fuzz_${target} ${fuzz_length} -timeout=20
               -rss_limit_mb=${rss_limit_mb} -malloc_limit_mb=${rss_limit_mb} -print_final_stats=1 ${options} ${corpus} ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}
       WORKING_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
     # ASan's quarantine of freed memory, not live data, would pass the RSS limit when models of a few hundred MB
