@@ -117,6 +117,9 @@ class BvhReader {
           while (!name.empty() && space(name.back())) name.remove_suffix(1);
         }
         if (name.empty()) fail(std::string(token) + " without a name");
+        // A brace left in the name would make the file this parser writes unreadable by it.
+        if (name.find_first_of("{}") != std::string_view::npos)
+          fail(std::string(token) + " name " + quoted(name) + " holds a brace; put the joint's '{' on its own line");
         if (!brace) expect("{");
         if (static_cast<int>(stack.size()) >= kMaxDepth)
           fail("hierarchy nested deeper than " + std::to_string(kMaxDepth) + " joints");

@@ -119,6 +119,19 @@ TEST(Bvh, WriteReadRoundTripIsExact) {
   EXPECT_EQ(format_bvh(again), format_bvh(clip));
 }
 
+// fuzz_bvh: "ROOT Hips{{" kept a brace in the name, and the file written from it did not parse again.
+TEST(Bvh, ABraceInAJointNameIsRefused) {
+  std::string text = kSmall;
+  const std::string open = "ROOT Hips\n{";
+  text.replace(text.find(open), open.size(), "ROOT Hips{{");
+  try {
+    parse_bvh(text, "brace.bvh");
+    ADD_FAILURE() << "a joint name holding a brace was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("holds a brace"), std::string::npos) << e.what();
+  }
+}
+
 TEST(Bvh, RealClipsRoundTripExactly) {
   MODDM_REQUIRE_BANDAI();
   for (const std::string& path : test::bandai_clips()) {
