@@ -186,7 +186,10 @@ def run(client, rows, args, native):
                 results = future.result()
             except CancelledError:  # the scheduler is gone: the whole batch stops, no prompt failed
                 raise
-            except Exception as error:  # the task failed on every try, or killed too many workers (KilledWorker)
+            except Exception as error:
+                if future.status != "error":  # it finished, but the scheduler went before its result came back
+                    raise CancelledError(future.key) from error
+                # the task failed on every try, or killed too many workers (KilledWorker)
                 results = [(r["index"], None, f"{type(error).__name__}: {error}", "") for r in futures[future]]
             for index, features, error, worker in results:
                 row = by_index[index]

@@ -196,7 +196,7 @@ def test_lost_scheduler_stops_the_batch_and_keeps_what_was_written(cluster, tmp_
     rows = manifest(out)
     written = [r for r in rows if r["status"] == "ok"]
     assert len(rows) == 40 and 2 <= len(written) < 40
-    assert {r["status"] for r in rows} == {"ok", "not run"}
+    assert {r["status"] for r in rows} == {"ok", "not run"}, [r for r in rows if r["status"] == "failed"]
     assert f"{len(written)} written (0 from before), 0 failed, {40 - len(written)} not run" in text
     assert sorted(os.listdir(out)) == sorted(["manifest.csv"] + [r["file"] for r in written])
 
