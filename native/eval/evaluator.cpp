@@ -519,7 +519,7 @@ Evaluator Evaluator::load(const std::string& dir) {
                                                    path + " normalisation.std");
   if (!(std > 0).all().item<bool>()) throw std::runtime_error(path + ": normalisation.std must be positive");
   EvaluatorNet net(config);
-  std::string weights = (fs::path(dir) / m.value("weights", std::string(kEvaluatorWeights))).string();
+  std::string weights = model_file::weights_path(dir, kEvaluatorManifest, m, kEvaluatorWeights);
   model_file::assign_module_tensors(*net, model_file::load_tensors(weights), weights);
   net->eval();
   return Evaluator(std::move(config), std::move(net), std::move(mean), std::move(std), std::move(m));

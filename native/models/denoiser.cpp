@@ -3,6 +3,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "models/model_file.h"
+
 namespace moddm {
 
 namespace {
@@ -24,6 +26,16 @@ void DenoiserConfig::validate() const {
                                 std::to_string(layers));
   if (context_width <= 0) throw std::invalid_argument("denoiser: context_width must be positive");
   if (!(dropout >= 0.0 && dropout < 1.0)) throw std::invalid_argument("denoiser: dropout must be in [0, 1)");
+  // The shipped model: 512 codes, 49 tokens, 100 steps, width 256, 4 layers, 4 heads. The limits: the VQ-VAE's
+  // largest codebook, 204.8 s of motion per window, a schedule whose four
+  // (steps + 1)^2 transition tables stay at 8 MB each.
+  model_file::require_at_most(num_codes, 65536, "denoiser: num_codes");
+  model_file::require_at_most(max_tokens, 1024, "denoiser: max_tokens");
+  model_file::require_at_most(steps, 1000, "denoiser: steps");
+  model_file::require_at_most(width, 1024, "denoiser: width");
+  model_file::require_at_most(layers, 24, "denoiser: layers");
+  model_file::require_at_most(heads, 64, "denoiser: heads");
+  model_file::require_at_most(context_width, 1024, "denoiser: context_width");
 }
 
 nlohmann::json DenoiserConfig::to_json() const {

@@ -57,6 +57,18 @@ nlohmann::json read_manifest(const std::string& dir, const std::string& file, co
   return j;
 }
 
+std::string weights_path(const std::string& dir, const std::string& file, const nlohmann::json& manifest,
+                         const std::string& default_name) {
+  if (!manifest.contains("weights")) return (fs::path(dir) / default_name).string();
+  const nlohmann::json& field = manifest["weights"];
+  const std::string name = field.is_string() ? field.get<std::string>() : "";
+  if (name.empty() || name == "." || name == ".." || fs::path(name).filename().string() != name)
+    throw std::runtime_error((fs::path(dir) / file).string() + ": \"weights\" must be the name of a file beside it, such " +
+                             "as \"" + default_name + "\", not " + field.dump().substr(0, 80) +
+                             "; copy the model again or re-export it");
+  return (fs::path(dir) / name).string();
+}
+
 void write_text_atomic(const std::string& path, const std::string& text) {
   std::string tmp = temporary_path(path);
   {
@@ -164,6 +176,12 @@ void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, 
                                "or a damaged file); use an earlier checkpoint or retrain the model");
     t.copy_(stored.to(t.scalar_type()));
   }
+}
+
+void require_at_most(int64_t value, int64_t limit, const std::string& field) {
+  if (value > limit)
+    throw std::invalid_argument(field + " is " + std::to_string(value) + ", more than the limit of " +
+                                std::to_string(limit) + " (bounded so that a damaged manifest cannot allocate gigabytes)");
 }
 
 nlohmann::json tensor_to_json(const torch::Tensor& t) {

@@ -19,6 +19,11 @@ nlohmann::json read_manifest(const std::string& dir, const std::string& file, co
 void write_manifest(const std::string& dir, const std::string& file, const nlohmann::json& manifest);
 void write_text_atomic(const std::string& path, const std::string& text);
 
+// dir/<the manifest's "weights">, or dir/default_name when it names none. The weights lie beside their manifest: a
+// "weights" that is not a plain file name is refused (std::runtime_error naming dir/<file>).
+std::string weights_path(const std::string& dir, const std::string& file, const nlohmann::json& manifest,
+                         const std::string& default_name);
+
 // Named tensors in a torch::serialize archive, written atomically.
 void save_tensors(const std::string& path, const TensorMap& tensors);
 TensorMap load_tensors(const std::string& path);
@@ -35,6 +40,10 @@ torch::Tensor read_archive_tensor(torch::serialize::InputArchive& archive, const
 TensorMap half_precision(TensorMap tensors);
 // Copies `tensors` into `module` (converting dtype, e.g. fp16 storage -> fp32) after check_shapes.
 void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, const std::string& path);
+
+// Throws std::invalid_argument naming `field` and the limit when value > limit. The config fields that size tensors
+// are bounded, so that a damaged or forged manifest is refused before it allocates gigabytes or hangs.
+void require_at_most(int64_t value, int64_t limit, const std::string& field);
 
 // (n,) float tensor <-> JSON array (Mean/Std in manifests).
 nlohmann::json tensor_to_json(const torch::Tensor& t);

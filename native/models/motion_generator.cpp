@@ -34,6 +34,9 @@ void DiffusionConfig::validate() const {
   if (min_tokens < 1 || min_tokens > denoiser.max_tokens)
     throw std::invalid_argument("diffusion config: min_tokens must be within [1, max_tokens]");
   if (frames_per_token < 1 || fps < 1) throw std::invalid_argument("diffusion config: frames_per_token and fps must be positive");
+  // A timeline of kMaxTimelineSeconds is seconds * fps / frames_per_token tokens; 16 frames is the VQ-VAE's most.
+  model_file::require_at_most(frames_per_token, 16, "diffusion config: frames_per_token");
+  model_file::require_at_most(fps, 240, "diffusion config: fps");
   if (!(caption_drop >= 0.0 && caption_drop < 1.0)) throw std::invalid_argument("diffusion config: caption_drop must be in [0, 1)");
   if (!(aux_weight >= 0.0)) throw std::invalid_argument("diffusion config: aux_weight must be >= 0");
   if (!(default_guidance >= 0.0 && default_guidance <= 100.0))
@@ -120,13 +123,13 @@ MotionDiffusion load_diffusion(const std::string& dir, Vocabulary& vocabulary, n
     config = DiffusionConfig::from_json(manifest["config"]);
     vocabulary = Vocabulary::from_json(manifest["vocabulary"]);
   } catch (const std::exception& e) {
-    throw std::runtime_error(path + ": " + e.what() + "; retrain with `moddm train diffusion`");
+    throw std::runtime_error(path + ": " + e.what() + "; copy the model again or retrain with `moddm train diffusion`");
   }
   if (vocabulary.size() != config.text.vocab_size)
     throw std::runtime_error(path + ": the vocabulary has " + std::to_string(vocabulary.size()) +
                              " words but the text encoder expects " + std::to_string(config.text.vocab_size));
   MotionDiffusion model(config);
-  const std::string weights = (fs::path(dir) / manifest.value("weights", std::string(kDiffusionWeights))).string();
+  const std::string weights = model_file::weights_path(dir, kDiffusionManifest, manifest, kDiffusionWeights);
   model_file::assign_module_tensors(*model, model_file::load_tensors(weights), weights);
   model->eval();
   return model;

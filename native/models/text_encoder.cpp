@@ -4,6 +4,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "models/model_file.h"
+
 namespace moddm {
 
 namespace {
@@ -31,6 +33,13 @@ void TextEncoderConfig::validate() const {
                                 std::to_string(width) + ", heads " + std::to_string(heads));
   if (max_words < 1 || null_tokens < 1) throw std::invalid_argument("text encoder: max_words and null_tokens must be >= 1");
   if (!(dropout >= 0.0 && dropout < 1.0)) throw std::invalid_argument("text encoder: dropout must be in [0, 1)");
+  // The shipped model has 304 words, width 256, 2 layers, 4 heads, 32 words and 4 null tokens.
+  model_file::require_at_most(vocab_size, 100000, "text encoder: vocab_size");
+  model_file::require_at_most(width, 1024, "text encoder: width");
+  model_file::require_at_most(layers, 24, "text encoder: layers");
+  model_file::require_at_most(heads, 64, "text encoder: heads");
+  model_file::require_at_most(max_words, 256, "text encoder: max_words");
+  model_file::require_at_most(null_tokens, 64, "text encoder: null_tokens");
 }
 
 nlohmann::json TextEncoderConfig::to_json() const {

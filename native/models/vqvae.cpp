@@ -314,7 +314,7 @@ MotionTokenizer MotionTokenizer::load(const std::string& model_dir) {
   if (!(std > 0).all().item<bool>())
     throw std::runtime_error(manifest_path + ": normalisation.std must be positive");
   VqVae model(config);
-  std::string weights = (fs::path(model_dir) / m.value("weights", std::string(kVqWeights))).string();
+  std::string weights = model_file::weights_path(model_dir, kVqManifest, m, kVqWeights);
   model_file::assign_module_tensors(*model, model_file::load_tensors(weights), weights);
   if (!model->quantizer()->initialised())
     throw std::runtime_error(weights + " holds an untrained codebook; train the model first");

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <vector>
 
 #include "models/model_file.h"
 #include "models/motion_generator.h"
@@ -78,6 +79,14 @@ TEST(ModelFile, DiffusionRefusesDamagedOrForeignFilesWithClearMessages) {
   j["config"]["denoiser"]["width"] = 8;
   write_manifest(j);
   expect_error("has shape", weights, "copy both files from the same run");
+  // The weights lie beside their manifest; a number there escaped the loader as a JSON type_error (fuzz_diffusion_dir
+  // seed regression_weights_not_a_name).
+  for (const nlohmann::json& name : {nlohmann::json(7), nlohmann::json("../diffusion.pt"), nlohmann::json("..")}) {
+    j = good;
+    j["weights"] = name;
+    write_manifest(j);
+    expect_error("\"weights\" must be the name of a file beside it", manifest, "copy the model again or re-export it");
+  }
   j = good;
   j["vocabulary"]["words"] = 42;
   write_manifest(j);
@@ -108,16 +117,87 @@ TEST(ModelFile, DiffusionRefusesDamagedOrForeignFilesWithClearMessages) {
   expect_error("no model manifest", manifest, "pass the directory that a training run wrote");
 }
 
-// The fuzz seed is the smallest diffusion the config validation allows, stored as float16; it must stay loadable.
-TEST(ModelFile, TinyDiffusionFuzzSeedLoads) {
-  std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds/diffusion_dir/tiny_fp16_diffusion", std::ios::binary);
+// Splits a fuzz seed (manifest, a line "#WEIGHTS", weight archive) into the two files of a model directory.
+void write_fuzz_seed(const std::string& seed, const fs::path& dir, const char* manifest, const char* weights) {
+  std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds" / seed, std::ios::binary);
   const std::string input((std::istreambuf_iterator<char>(in)), {});
   const size_t marker = input.find("\n#WEIGHTS\n");
-  ASSERT_NE(marker, std::string::npos);
+  ASSERT_NE(marker, std::string::npos) << seed;
+  std::ofstream(dir / manifest, std::ios::binary) << input.substr(0, marker);
+  std::ofstream(dir / weights, std::ios::binary) << input.substr(marker + 10);
+}
+
+// The fuzz seed is the smallest diffusion the config validation allows, stored as float16; it must stay loadable,
+// and beside fuzz_model_dir's tokenizer seed generate, so that fuzz_diffusion_dir reaches the sampler.
+TEST(ModelFile, TinyDiffusionFuzzSeedLoads) {
   const fs::path dir = fs::temp_directory_path() / ("moddm_test_diffusion_seed_" + std::to_string(::getpid()));
   fs::create_directories(dir);
-  std::ofstream(dir / kDiffusionManifest, std::ios::binary) << input.substr(0, marker);
-  std::ofstream(dir / kDiffusionWeights, std::ios::binary) << input.substr(marker + 10);
+  write_fuzz_seed("diffusion_dir/tiny_fp16_diffusion", dir, kDiffusionManifest, kDiffusionWeights);
   EXPECT_EQ(load_error(dir), "");
+  write_fuzz_seed("model_dir/tiny_fp16_tokenizer", dir, kVqManifest, kVqWeights);
+  const auto generator = MotionGenerator::load(dir.string());
+  GenerationRequest request;
+  request.prompt = "walk";
+  request.seconds = generator->config().min_seconds();
+  request.sampling = generator->default_sampling();
+  request.sampling.steps = 2;
+  const auto result = generator->generate(request);
+  EXPECT_EQ(result.tokens.size(1), 1);
+  EXPECT_TRUE(torch::isfinite(result.features).all().item<bool>());
+  fs::remove_all(dir);
+}
+
+// Every config field that sizes a tensor (or the schedule, or a timeline's token count) has an upper limit, so a
+// damaged or forged manifest is refused with the file, the field and the limit instead of allocating gigabytes
+// (fuzz_diffusion_dir's inputs); the limit itself is allowed.
+TEST(ModelFile, DiffusionConfigSizesAreBounded) {
+  const fs::path dir = fs::temp_directory_path() / ("moddm_test_diffusion_limits_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  MotionDiffusion model(tiny_config());
+  save_diffusion(dir.string(), model, Vocabulary::build({"walk"}), nlohmann::json::object());
+  const fs::path manifest = dir / kDiffusionManifest;
+  nlohmann::json good;
+  std::ifstream(manifest) >> good;
+  struct Limit {
+    std::string section, field;
+    int64_t limit;
+    std::string what;
+  };
+  const std::vector<Limit> limits = {
+      {"text_encoder", "vocab_size", 100000, "text encoder"}, {"text_encoder", "width", 1024, "text encoder"},
+      {"text_encoder", "layers", 24, "text encoder"},         {"text_encoder", "heads", 64, "text encoder"},
+      {"text_encoder", "max_words", 256, "text encoder"},     {"text_encoder", "null_tokens", 64, "text encoder"},
+      {"denoiser", "num_codes", 65536, "denoiser"},           {"denoiser", "max_tokens", 1024, "denoiser"},
+      {"denoiser", "steps", 1000, "denoiser"},                {"denoiser", "width", 1024, "denoiser"},
+      {"denoiser", "layers", 24, "denoiser"},                 {"denoiser", "heads", 64, "denoiser"},
+      {"denoiser", "context_width", 1024, "denoiser"},        {"", "frames_per_token", 16, "diffusion config"},
+      {"", "fps", 240, "diffusion config"}};
+  for (const Limit& l : limits) {
+    const std::string &section = l.section, &field = l.field, &what = l.what;
+    const int64_t limit = l.limit;
+    nlohmann::json j = good;
+    nlohmann::json& config = section.empty() ? j["config"] : j["config"][section];
+    nlohmann::json& text = j["config"]["text_encoder"];
+    auto set = [&](int64_t value) {
+      config[field] = value;
+      // A width needs heads that divide it, and the text width is the denoiser's context width (checked after
+      // both sections, so an over-limit context width leaves the text width alone).
+      if (field == "width") config["heads"] = 1;
+      if (field == "heads") config["width"] = value;
+      if (field == "context_width" && value == limit) text["width"] = value, text["heads"] = 1;
+      if (section == "text_encoder" && (field == "width" || field == "heads"))
+        j["config"]["denoiser"]["context_width"] = value;
+    };
+    set(limit);
+    EXPECT_NO_THROW(DiffusionConfig::from_json(j["config"])) << field << " " << limit;
+    set(limit + 1);
+    std::ofstream(manifest) << j.dump();
+    const std::string error = load_error(dir);
+    const std::string expected = what + ": " + field + " is " + std::to_string(limit + 1) + ", more than the limit of " +
+                                 std::to_string(limit);
+    EXPECT_NE(error.find(expected), std::string::npos) << error;
+    EXPECT_NE(error.find(manifest.string()), std::string::npos) << error;
+    EXPECT_NE(error.find("copy the model again"), std::string::npos) << error;
+  }
   fs::remove_all(dir);
 }

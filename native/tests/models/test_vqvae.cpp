@@ -407,6 +407,10 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
   j["config"]["width"] = 24;
   write_manifest(j);
   EXPECT_NE(load_error().find("has shape"), std::string::npos) << load_error();
+  j = good;
+  j["weights"] = 7;  // escaped the loader as a JSON type_error
+  write_manifest(j);
+  EXPECT_NE(load_error().find("\"weights\" must be the name of a file beside it"), std::string::npos) << load_error();
   std::ofstream(manifest) << "{ not json";
   EXPECT_NE(load_error().find("not valid JSON"), std::string::npos) << load_error();
   write_manifest(good);
