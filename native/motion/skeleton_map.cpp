@@ -92,11 +92,12 @@ std::string joint_list() {
 
 // Throws naming the keys of `object` not in `known`.
 void only_keys(const nlohmann::json& object, std::initializer_list<const char*> known, const std::string& where) {
-  for (const auto& [key, value] : object.items())
-    if (std::none_of(known.begin(), known.end(), [&](const char* k) { return key == k; })) {
+  // Not a structured binding: a lambda cannot capture one before C++20 (clang refuses it).
+  for (const auto& item : object.items())
+    if (std::none_of(known.begin(), known.end(), [&](const char* k) { return item.key() == k; })) {
       std::string list;
       for (const char* k : known) list += (list.empty() ? "" : ", ") + std::string(k);
-      throw std::runtime_error(where + ": unknown key '" + key + "' (known: " + list + ")");
+      throw std::runtime_error(where + ": unknown key '" + item.key() + "' (known: " + list + ")");
     }
 }
 
