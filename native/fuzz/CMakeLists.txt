@@ -1,6 +1,6 @@
 # libFuzzer targets for the parsers of outside input: BVH, ASF/AMC, .npy, token files, a prepared data set's
-# text files (captions, labels.tsv, split lists), a source folder's captions.tsv and files.tsv, and tokenizer
-# model directories (manifest and weight archive).
+# text files (captions, labels.tsv, split lists), a source folder's captions.tsv and files.tsv, and the tokenizer
+# and diffusion halves of model directories (manifest and weight archive).
 # They need clang. Inside the main (gcc) build this folder is built as its own project with clang++ into
 # build/fuzz, and each target runs for MODDM_FUZZ_SECONDS from its seeds as a ctest test (label fuzz).
 # The parsers are compiled here, not linked from the moddm libraries, so that they carry the fuzzer's coverage
@@ -8,7 +8,7 @@
 cmake_minimum_required(VERSION 3.18)
 
 if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
-  set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files source_tables model_dir)
+  set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files source_tables model_dir diffusion_dir)
   # 0 (the test suite's default) replays the committed seeds, regression seeds included, once: the same inputs on
   # every run, so a new finding of open-ended fuzzing cannot fail an unrelated change's CI. Fuzz for real with
   # -DMODDM_FUZZ_SECONDS=60 (docs/TESTING.md).
@@ -40,8 +40,7 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
       list(APPEND options -dict=${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
     endif()
-    if(target STREQUAL "model_dir")
-      list(APPEND options -detect_leaks=0)  # LibTorch keeps caches of its own that LeakSanitizer would report
+    if(target MATCHES "_dir$")
       # LibTorch's unpickler sizes a string by the length the archive claims (up to 4 GiB) before reading it; the read
       # then fails and load_tensors reports the file as corrupt. The limit lets such inputs reach that error.
       set(rss_limit_mb 8192)
@@ -52,8 +51,11 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
               -rss_limit_mb=${rss_limit_mb} -malloc_limit_mb=${rss_limit_mb} -print_final_stats=1 ${options} ${corpus} ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}
       WORKING_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
     # ASan's quarantine of freed memory, not live data, would pass the RSS limit when models of a few hundred MB
-    # (widths up to the config's limits) are built and freed input after input.
-    set_tests_properties(fuzz_${target} PROPERTIES LABELS fuzz TIMEOUT 900 ENVIRONMENT "ASAN_OPTIONS=quarantine_size_mb=64")
+    # (widths up to the config's limits) are built and freed input after input. Leaks are checked after each input
+    # (libFuzzer's -detect_leaks, on by default) and at exit (ASan's); LibTorch's own leak on damaged archives is
+    # suppressed (lsan_libtorch.supp).
+    set_tests_properties(fuzz_${target} PROPERTIES LABELS fuzz TIMEOUT 900 ENVIRONMENT
+      "ASAN_OPTIONS=quarantine_size_mb=64;LSAN_OPTIONS=suppressions=${CMAKE_CURRENT_SOURCE_DIR}/lsan_libtorch.supp")
   endforeach()
   return()
 endif()
@@ -82,3 +84,12 @@ fuzz_target(dataset_files ${native}/motion/dataset_files.cpp)
 fuzz_target(source_tables ${native}/motion/source_tables.cpp)
 fuzz_target(model_dir ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp)
 target_link_libraries(fuzz_model_dir PRIVATE ${TORCH_LIBRARIES})
+file(GLOB text_sources ${native}/text/*.cpp)
+fuzz_target(diffusion_dir ${native}/models/motion_generator.cpp ${native}/models/text_encoder.cpp
+            ${native}/models/denoiser.cpp ${native}/models/diffusion_sampler.cpp ${native}/models/diffusion_schedule.cpp
+            ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp
+            ${native}/motion/ground_placement.cpp ${native}/motion/skeleton.cpp ${native}/motion/progress.cpp
+            ${text_sources})
+target_compile_definitions(fuzz_diffusion_dir PRIVATE MODDM_DATA_DIR="${native}/data"
+                           MODDM_FUZZ_TOKENIZER_SEED="${CMAKE_CURRENT_SOURCE_DIR}/seeds/model_dir/tiny_fp16_tokenizer")
+target_link_libraries(fuzz_diffusion_dir PRIVATE ${TORCH_LIBRARIES})

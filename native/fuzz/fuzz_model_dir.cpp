@@ -9,14 +9,7 @@
 #include "models/vqvae.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
-  const auto dir = moddm::fuzz::scratch_dir() / "model";
-  const std::string input(reinterpret_cast<const char*>(data), size);
-  const size_t marker = input.find("\n#WEIGHTS\n");
-  const std::string manifest = input.substr(0, marker);
-  std::filesystem::remove_all(dir);
-  moddm::fuzz::write_file(dir / moddm::kVqManifest, manifest.data(), manifest.size());
-  if (marker != std::string::npos)
-    moddm::fuzz::write_file(dir / moddm::kVqWeights, input.data() + marker + 10, size - marker - 10);
+  const auto dir = moddm::fuzz::write_model_dir(data, size, moddm::kVqManifest, moddm::kVqWeights);
   try {
     const auto tokenizer = moddm::MotionTokenizer::load(dir.string());
     const auto motion = tokenizer.decode({0, tokenizer.codebook_size() - 1});
