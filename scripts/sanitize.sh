@@ -11,8 +11,12 @@ cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_
   -DCMAKE_CXX_FLAGS="$flags" -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
   -DCMAKE_SHARED_LINKER_FLAGS="-fsanitize=address,undefined" \
   -DMODDM_BUILD_FUZZ=OFF -DPython3_EXECUTABLE=/usr/bin/python3 >/dev/null
-cmake --build build-asan -j "${MODDM_SANITIZE_JOBS:-$(nproc)}" --target motion_tests text_tests models_tests training_tests eval_tests
-# LibTorch's own start-up allocations live until exit; leaks are not what this run looks for.
-export ASAN_OPTIONS="detect_leaks=0:abort_on_error=1:strict_string_checks=1"
+# Every GoogleTest binary of native/tests (one per layer).
+mapfile -t suites < <(ninja -C build-asan -t targets all | sed -n 's/^\([a-z]*_tests\): phony$/\1/p')
+cmake --build build-asan -j "${MODDM_SANITIZE_JOBS:-$(nproc)}" --target "${suites[@]}"
+# LibTorch's own start-up allocations live until exit; leaks are not what this run looks for. No
+# strict_string_checks: it makes each atoi into the WordNet text read on to the end of the file, so loading the
+# lexicon (every test that encodes a caption) takes hours instead of seconds.
+export ASAN_OPTIONS="detect_leaks=0:abort_on_error=1"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 ctest --test-dir build-asan -L native --output-on-failure -j "$(nproc)" "$@"
