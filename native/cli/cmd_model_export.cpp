@@ -5,7 +5,7 @@
 #include "models/motion_generator.h"
 #include "models/vqvae.h"
 #include "text/coverage.h"
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 
 namespace fs = std::filesystem;
 

@@ -1,7 +1,7 @@
 #include <cstdio>
 
 #include "cli/command.h"
-#include "motion/dataset_prepare.h"
+#include "dataset/dataset_prepare.h"
 
 namespace {
 

@@ -14,7 +14,7 @@
 #include "models/torch_runtime.h"
 #include "models/vqvae.h"
 #include "motion/feature_codec.h"
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 
 namespace fs = std::filesystem;
 

@@ -15,7 +15,7 @@
 #include "eval/metrics.h"
 #include "models/model_file.h"
 #include "models/torch_runtime.h"
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 
 namespace fs = std::filesystem;
 

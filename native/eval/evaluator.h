@@ -14,7 +14,7 @@
 #include "motion/progress.h"
 #include "motion/skeleton.h"
 #include "text/vocabulary.h"
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 
 namespace moddm {
 

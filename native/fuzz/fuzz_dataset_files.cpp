@@ -4,7 +4,7 @@
 #include <stdexcept>
 
 #include "fuzz_util.h"
-#include "motion/dataset_files.h"
+#include "dataset/dataset_files.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const auto dir = moddm::fuzz::scratch_dir();

@@ -5,7 +5,7 @@
 #include <stdexcept>
 
 #include "fuzz_util.h"
-#include "motion/source_tables.h"
+#include "dataset/source_tables.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const auto source = moddm::fuzz::scratch_dir() / "source";

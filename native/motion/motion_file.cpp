@@ -6,7 +6,6 @@
 #include <stdexcept>
 
 #include "motion/bvh.h"
-#include "motion/dataset_prepare.h"
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
 #include "motion/skeleton_map.h"

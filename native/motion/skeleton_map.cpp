@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -478,6 +479,22 @@ Joints smpl_joints(const BvhClip& clip, const SkeletonMapping& mapping, const Bv
   }
   if (!std::all_of(done.begin(), done.end(), [](bool d) { return d; }))
     throw std::invalid_argument("skeleton mapping '" + mapping.name + "' has circular interpolations");
+  return out;
+}
+
+Joints resample_joints(const Joints& joints, double source_fps, double target_fps) {
+  if (!(source_fps > 0) || !(target_fps > 0)) throw std::invalid_argument("frame rates must be positive");
+  const int64_t n = joints.rows();
+  if (n == 0) return joints;
+  const int64_t out_frames = static_cast<int64_t>(std::floor((n - 1) * target_fps / source_fps + 1e-9)) + 1;
+  Joints out(out_frames, joints.cols());
+  for (int64_t k = 0; k < out_frames; ++k) {
+    const double t = k * source_fps / target_fps;
+    const int64_t i = std::min<int64_t>(static_cast<int64_t>(std::floor(t)), n - 1);
+    const int64_t j = std::min<int64_t>(i + 1, n - 1);
+    const double w = t - static_cast<double>(i);
+    out.row(k) = (1.0 - w) * joints.row(i) + w * joints.row(j);
+  }
   return out;
 }
 

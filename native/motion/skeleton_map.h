@@ -93,4 +93,7 @@ SkeletonMapping map_skeleton(const BvhClip& clip, const std::string& preset = "a
 // SMPL joint positions of every frame: frames x 66, metres, Y up.
 Joints smpl_joints(const BvhClip& clip, const SkeletonMapping& mapping, const BvhAxes& axes);
 
+// Joint positions resampled from `source_fps` to `target_fps` by linear interpolation between frames.
+Joints resample_joints(const Joints& joints, double source_fps, double target_fps);
+
 }  // namespace moddm

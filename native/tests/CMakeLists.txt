@@ -2,7 +2,7 @@ find_package(GTest REQUIRED)
 # One test binary per layer so that each layer's tests build and run alone.
 set(MODDM_FIXTURES "${MODDM_SOURCE_DIR}/../shared/fixtures/humanml3d")
 set(MODDM_SHARED_DATA "${MODDM_SOURCE_DIR}/../shared/data")
-foreach(layer motion text models training eval)
+foreach(layer motion text dataset models training eval)
   file(GLOB TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*.cpp)
   if(TEST_SOURCES)
     add_executable(${layer}_tests ${TEST_SOURCES})

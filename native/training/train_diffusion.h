@@ -14,7 +14,7 @@
 
 #include "models/motion_generator.h"
 #include "motion/progress.h"
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 
 namespace moddm {
 

@@ -5,7 +5,7 @@
 
 #include "eval/evaluator.h"
 #include "synthetic_dataset.h"
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 
 namespace moddm {
 namespace {

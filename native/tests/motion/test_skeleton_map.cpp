@@ -292,5 +292,18 @@ TEST(SkeletonMapSynthetic, PresetsAreListed) {
     EXPECT_NE(std::find(presets.begin(), presets.end(), p), presets.end()) << p;
 }
 
+TEST(ResampleJoints, InterpolatesBetweenFrames) {
+  Joints joints(7, kNumJoints * 3);
+  for (int f = 0; f < 7; ++f) joints.row(f).setConstant(f);  // 30 fps, value = source frame
+  const Joints at20 = resample_joints(joints, 30, 20);
+  ASSERT_EQ(at20.rows(), 5);  // 0, 1.5, 3, 4.5, 6 source frames
+  EXPECT_DOUBLE_EQ(at20(1, 0), 1.5);
+  EXPECT_DOUBLE_EQ(at20(4, 5), 6.0);
+  Joints at60(13, kNumJoints * 3);
+  for (int f = 0; f < 13; ++f) at60.row(f).setConstant(f);
+  EXPECT_EQ(resample_joints(at60, 60, 20).rows(), 5);
+  EXPECT_DOUBLE_EQ(resample_joints(at60, 60, 20)(2, 0), 6.0);
+}
+
 }  // namespace
 }  // namespace moddm

@@ -11,7 +11,7 @@
 
 #include "motion/npy.h"
 #include "models/vqvae.h"
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 #include "training/train_diffusion.h"
 #include "training/train_vq.h"
 

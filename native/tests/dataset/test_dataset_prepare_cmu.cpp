@@ -9,8 +9,8 @@
 #include <sstream>
 #include <unistd.h>
 
-#include "cmu_test_data.h"
-#include "motion/dataset_prepare.h"
+#include "../motion/cmu_test_data.h"
+#include "dataset/dataset_prepare.h"
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
 #include "prepared_checks.h"

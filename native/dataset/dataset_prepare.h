@@ -71,9 +71,6 @@ struct PrepareSummary {
 
 PrepareSummary prepare_dataset(const PrepareOptions& options, const ProgressFn& progress = {});
 
-// Joint positions resampled from `source_fps` to `target_fps` by linear interpolation between frames.
-Joints resample_joints(const Joints& joints, double source_fps, double target_fps);
-
 // Frame ranges [begin, end) of at most `max_frames` frames each, of near-equal length, covering the clip.
 std::vector<std::pair<int64_t, int64_t>> split_windows(int64_t frames, int64_t max_frames);
 

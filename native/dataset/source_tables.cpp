@@ -1,4 +1,4 @@
-#include "motion/source_tables.h"
+#include "dataset/source_tables.h"
 
 #include <cmath>
 #include <fstream>

@@ -1,4 +1,4 @@
-#include "motion/dataset_prepare.h"
+#include "dataset/dataset_prepare.h"
 
 #include <algorithm>
 #include <atomic>
@@ -20,7 +20,7 @@
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
 #include "motion/skeleton_map.h"
-#include "motion/source_tables.h"
+#include "dataset/source_tables.h"
 #include "motion/text_util.h"
 #include "text/captions.h"
 #include "text/pos_tagger.h"
@@ -200,22 +200,6 @@ void prepare_output(const fs::path& out) {
 }
 
 }  // namespace
-
-Joints resample_joints(const Joints& joints, double source_fps, double target_fps) {
-  if (!(source_fps > 0) || !(target_fps > 0)) throw std::invalid_argument("frame rates must be positive");
-  const int64_t n = joints.rows();
-  if (n == 0) return joints;
-  const int64_t out_frames = static_cast<int64_t>(std::floor((n - 1) * target_fps / source_fps + 1e-9)) + 1;
-  Joints out(out_frames, joints.cols());
-  for (int64_t k = 0; k < out_frames; ++k) {
-    const double t = k * source_fps / target_fps;
-    const int64_t i = std::min<int64_t>(static_cast<int64_t>(std::floor(t)), n - 1);
-    const int64_t j = std::min<int64_t>(i + 1, n - 1);
-    const double w = t - static_cast<double>(i);
-    out.row(k) = (1.0 - w) * joints.row(i) + w * joints.row(j);
-  }
-  return out;
-}
 
 std::vector<std::pair<int64_t, int64_t>> split_windows(int64_t frames, int64_t max_frames) {
   std::vector<std::pair<int64_t, int64_t>> windows;

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "motion/dataset_files.h"
+#include "dataset/dataset_files.h"
 #include "motion/skeleton.h"
 
 namespace moddm {

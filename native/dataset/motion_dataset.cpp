@@ -1,4 +1,4 @@
-#include "training/motion_dataset.h"
+#include "dataset/motion_dataset.h"
 
 #include <algorithm>
 #include <cmath>

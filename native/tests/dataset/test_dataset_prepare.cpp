@@ -11,7 +11,7 @@
 #include <sstream>
 #include <unistd.h>
 
-#include "motion/dataset_prepare.h"
+#include "dataset/dataset_prepare.h"
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
 #include "prepared_checks.h"
@@ -218,19 +218,6 @@ TEST_F(PrepareTest, RefusesToWriteIntoAFolderThatIsNotADataset) {
   options.output_dir = busy.string();
   EXPECT_THROW(prepare_dataset(options), std::runtime_error);
   EXPECT_TRUE(fs::exists(busy / "thesis.txt"));
-}
-
-TEST(Prepare, ResamplesByInterpolation) {
-  Joints joints(7, kNumJoints * 3);
-  for (int f = 0; f < 7; ++f) joints.row(f).setConstant(f);  // 30 fps, value = source frame
-  const Joints at20 = resample_joints(joints, 30, 20);
-  ASSERT_EQ(at20.rows(), 5);  // 0, 1.5, 3, 4.5, 6 source frames
-  EXPECT_DOUBLE_EQ(at20(1, 0), 1.5);
-  EXPECT_DOUBLE_EQ(at20(4, 5), 6.0);
-  Joints at60(13, kNumJoints * 3);
-  for (int f = 0; f < 13; ++f) at60.row(f).setConstant(f);
-  EXPECT_EQ(resample_joints(at60, 60, 20).rows(), 5);
-  EXPECT_DOUBLE_EQ(resample_joints(at60, 60, 20)(2, 0), 6.0);
 }
 
 TEST(Prepare, WindowsCoverTheClipWithinTheLimit) {

@@ -7,7 +7,7 @@
 #include <fstream>
 #include <stdexcept>
 
-#include "motion/source_tables.h"
+#include "dataset/source_tables.h"
 
 namespace fs = std::filesystem;
 using namespace moddm;

@@ -1,4 +1,4 @@
-#include "motion/dataset_files.h"
+#include "dataset/dataset_files.h"
 
 #include <algorithm>
 #include <cmath>
