@@ -14,7 +14,7 @@
 
 #include "models/motion_generator.h"
 #include "motion/progress.h"
-#include "dataset/motion_dataset.h"
+#include "training/window_sampler.h"
 
 namespace moddm {
 

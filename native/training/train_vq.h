@@ -11,7 +11,7 @@
 #include "models/vqvae.h"
 #include "motion/progress.h"
 #include "motion/skeleton.h"
-#include "dataset/motion_dataset.h"
+#include "training/window_sampler.h"
 
 namespace moddm {
 

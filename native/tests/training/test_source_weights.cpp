@@ -11,7 +11,7 @@
 
 #include "motion/npy.h"
 #include "models/vqvae.h"
-#include "dataset/motion_dataset.h"
+#include "training/window_sampler.h"
 #include "training/train_diffusion.h"
 #include "training/train_vq.h"
 

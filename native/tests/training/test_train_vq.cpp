@@ -4,7 +4,7 @@
 #include <fstream>
 
 #include "motion/npy.h"
-#include "dataset/motion_dataset.h"
+#include "training/window_sampler.h"
 #include "training/train_vq.h"
 
 namespace fs = std::filesystem;
