@@ -9,6 +9,7 @@ packages=(
   blender python3-matplotlib xz-utils
   python3-distributed                 # Dask: scripts/dask_batch.py fans batch generation out over workers
   python3-torch                       # tests/test_twin.py checks the native code against PyTorch
+  libgloo-dev                         # headers of LibTorch's Gloo backend: data-parallel training (docs/DISTRIBUTED.md)
   clang libclang-rt-14-dev            # libFuzzer targets (native/fuzz) and scripts/sanitize.sh
 )
 missing=()

@@ -12,7 +12,7 @@
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
 #include "motion/token_file.h"
-#include "training/train_vq.h"
+#include "eval/tokenizer_validation.h"
 
 namespace fs = std::filesystem;
 

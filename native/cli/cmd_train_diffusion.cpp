@@ -3,6 +3,7 @@
 #include <cstdio>
 
 #include "cli/command.h"
+#include "cli/distributed_flags.h"
 #include "cli/token_search_flags.h"
 #include "training/train_diffusion.h"
 
@@ -10,10 +11,10 @@ namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume"});
-  args.allow_only(moddm::cli::with_token_search_flags(
+  args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "stop-after", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights"}));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights"})));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -29,6 +30,7 @@ int run(const std::vector<std::string>& argv) {
   o.init_from = args.get("init-from", "");
   o.source_weights = moddm::parse_source_weights(args.get("source-weights", ""));
   o.token_search = moddm::cli::token_search_flags(args, o.token_search);
+  o.distributed = moddm::cli::distributed_flags(args);
   o.val_every = args.get_int("val-every", int(o.val_every));
   o.checkpoint_every = args.get_int("checkpoint-every", int(o.checkpoint_every));
   o.log_every = args.get_int("log-every", int(o.log_every));
@@ -53,7 +55,8 @@ int run(const std::vector<std::string>& argv) {
   o.command_line = "moddm train diffusion";
   for (const auto& a : argv) o.command_line += " " + a;
 
-  std::fprintf(stderr, "moddm train diffusion: data %s -> model %s\n", o.data_dir.c_str(), o.model_dir.c_str());
+  std::fprintf(stderr, "moddm train diffusion: data %s -> model %s%s\n", o.data_dir.c_str(), o.model_dir.c_str(),
+               moddm::cli::rank_note(o.distributed).c_str());
   std::fprintf(stderr,
                "  iterations %lld  batch %lld  lr %g (warm-up %lld, cosine decay)  seed %llu  threads %d  "
                "val every %lld  checkpoint every %lld%s\n",
@@ -69,6 +72,7 @@ int run(const std::vector<std::string>& argv) {
   const moddm::cli::InterruptFlag interrupt;
   o.stop = interrupt.flag();
   moddm::TrainDiffusionResult r = moddm::train_diffusion(o);
+  if (o.distributed.rank > 0) return r.interrupted ? 130 : 0;  // rank 0 reports for all
   bar.finish(r.interrupted ? "interrupted" : "done");
   std::fprintf(stderr,
                "step %lld, %.0f s of training (%.2f it/s); best validation at step %lld: loss %.5f (vb %.5f, "
@@ -81,7 +85,8 @@ int run(const std::vector<std::string>& argv) {
 
 moddm::cli::RegisterCommand reg("train diffusion",
                                 "train the text-to-token diffusion: --data DIR --model DIR (holding a trained vqvae) "
-                                "[--iterations N] [--stop-after STEP (stop there; --resume goes on)] [--resume] [--word-dropout P (share of caption words read as <unk>; "
+                                "[--iterations N] [--stop-after STEP (stop there; --resume goes on)] [--resume] [--world-size N --rank R "
+                                "--master HOST:PORT (data-parallel, docs/DISTRIBUTED.md)] [--word-dropout P (share of caption words read as <unk>; "
                                 "0 by default, 0.05-0.1 for a new model)] ...",
                                 run);
 

@@ -3,13 +3,15 @@
 #include <cstdio>
 
 #include "cli/command.h"
-#include "eval/evaluator.h"
+#include "cli/distributed_flags.h"
+#include "training/train_evaluator.h"
 
 namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv);
-  args.allow_only({"data", "out", "seed", "iterations", "batch", "lr", "threads", "embed-dim"});
+  args.allow_only(
+      moddm::cli::with_distributed_flags({"data", "out", "seed", "iterations", "batch", "lr", "threads", "embed-dim"}));
   moddm::EvaluatorTrainOptions o;
   o.data_dir = args.require("data");
   o.out_dir = args.require("out");
@@ -20,11 +22,14 @@ int run(const std::vector<std::string>& argv) {
   o.threads = args.get_int("threads", o.threads);
   o.config.embed_dim = args.get_int("embed-dim", static_cast<int>(o.config.embed_dim));
   if (o.learning_rate <= 0) throw std::invalid_argument("--lr must be positive");
-  std::fprintf(stderr, "moddm train evaluator: data %s -> %s  iterations %lld  batch %lld  seed %llu  threads %d\n",
+  o.distributed = moddm::cli::distributed_flags(args);
+  std::fprintf(stderr, "moddm train evaluator: data %s -> %s  iterations %lld  batch %lld  seed %llu  threads %d%s\n",
                o.data_dir.c_str(), o.out_dir.c_str(), static_cast<long long>(o.iterations),
-               static_cast<long long>(o.batch), static_cast<unsigned long long>(o.seed), o.threads);
+               static_cast<long long>(o.batch), static_cast<unsigned long long>(o.seed), o.threads,
+               moddm::cli::rank_note(o.distributed).c_str());
   moddm::ProgressBar bar("train evaluator", o.iterations);
   moddm::EvaluatorTrainSummary s = moddm::train_evaluator(o, bar.callback());
+  if (o.distributed.rank > 0) return 0;  // rank 0 reports for all
   bar.finish();
   std::printf("evaluator written to %s\n", o.out_dir.c_str());
   std::printf("  loss %.4f -> %.4f over %lld iterations (%.1f s)\n", s.first_loss, s.final_loss,

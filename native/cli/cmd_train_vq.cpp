@@ -3,6 +3,7 @@
 #include <cstdio>
 
 #include "cli/command.h"
+#include "cli/distributed_flags.h"
 #include "cli/token_search_flags.h"
 #include "training/train_vq.h"
 
@@ -10,10 +11,10 @@ namespace {
 
 int run(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"resume", "freeze-encoder"});
-  args.allow_only(moddm::cli::with_token_search_flags(
+  args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width", "code-dim", "codes",
        "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed",
-       "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips", "source-weights"}));
+       "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips", "source-weights"})));
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -41,6 +42,7 @@ int run(const std::vector<std::string>& argv) {
   o.log_every = args.get_int("log-every", static_cast<int>(o.log_every));
   o.max_val_clips = args.get_int("val-clips", 0);
   o.val_search = moddm::cli::token_search_flags(args);
+  o.distributed = moddm::cli::distributed_flags(args);
   o.config.validate();
   if (o.batch <= 0 || o.window <= 0 || o.iterations <= 0 || o.lr <= 0)
     throw std::invalid_argument("--iterations, --batch, --window and --lr must be positive");
@@ -48,7 +50,8 @@ int run(const std::vector<std::string>& argv) {
   o.command_line = "moddm train vq";
   for (const auto& a : argv) o.command_line += " " + a;
 
-  std::fprintf(stderr, "moddm train vq: data %s -> model %s\n", o.data_dir.c_str(), o.model_dir.c_str());
+  std::fprintf(stderr, "moddm train vq: data %s -> model %s%s\n", o.data_dir.c_str(), o.model_dir.c_str(),
+               moddm::cli::rank_note(o.distributed).c_str());
   std::fprintf(stderr, "  config %s\n", o.config.to_json().dump().c_str());
   std::fprintf(stderr,
                "  iterations %lld  batch %lld x %lld frames  lr %g (warm-up %lld, cosine decay)  seed %llu  "
@@ -67,6 +70,7 @@ int run(const std::vector<std::string>& argv) {
   const moddm::cli::InterruptFlag interrupt;
   o.stop = interrupt.flag();
   moddm::TrainVqResult r = moddm::train_vq(o);
+  if (o.distributed.rank > 0) return r.interrupted ? 130 : 0;  // rank 0 reports for all
   bar.finish(r.interrupted ? "interrupted" : "done");
   std::fprintf(stderr, "step %lld, %.0f s of training; best validation at step %lld: MPJPE %.1f mm, "
                "reconstruction %.4f, codebook usage %.1f%%, perplexity %.1f\nmodel: %s/vqvae.json\n",
@@ -76,7 +80,8 @@ int run(const std::vector<std::string>& argv) {
 }
 
 moddm::cli::RegisterCommand reg("train vq",
-                                "train the motion tokenizer (VQ-VAE): --data DIR --model DIR [--iterations N] ...",
+                                "train the motion tokenizer (VQ-VAE): --data DIR --model DIR [--iterations N] [--world-size N --rank R "
+                                "--master HOST:PORT (data-parallel, docs/DISTRIBUTED.md)] ...",
                                 run);
 
 }  // namespace

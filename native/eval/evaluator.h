@@ -1,6 +1,7 @@
 // The evaluator of the metric suite (REFERENCE.md section 5): a text encoder and a motion encoder trained
 // contrastively on the training split only, plus action (content) and style classifiers on the motion
 // encoder's summary. Independent of the generator: its own architecture, vocabulary, normalisation and seed.
+// Trained by training/train_evaluator.h.
 #pragma once
 #include <torch/torch.h>
 
@@ -89,28 +90,13 @@ torch::Tensor evaluator_std(const torch::Tensor& dataset_std);
 // segment is shorter than 4 rows).
 std::pair<int64_t, int64_t> caption_rows(const MotionClip& clip, const Caption& caption);
 
-struct EvaluatorTrainOptions {
-  std::string data_dir, out_dir;
-  uint64_t seed = 1234;
-  int64_t iterations = 800;  // about 0.3-0.7 s each on the 2-core machine: within 10 minutes
-  int64_t batch = 64;
-  double learning_rate = 1e-3;
-  double classifier_weight = 0.5;  // weight of each cross-entropy (action, style) next to InfoNCE
-  // One ATen thread: measured on the shared 2-core machine, 2 threads took 8 s per iteration against 0.7 s.
-  int threads = 1;
-  EvaluatorConfig config;  // architecture; words/actions/styles are filled from the data
-};
-
-struct EvaluatorTrainSummary {
-  int64_t iterations = 0;
-  double first_loss = 0, final_loss = 0;  // mean total loss of the first / last 50 iterations (a fifth of shorter runs)
-  double val_r_precision_top1 = 0, val_r_precision_top3 = 0, val_action_accuracy = 0, val_style_accuracy = 0;
-  double seconds = 0;
-  nlohmann::json to_json() const;
-};
-
-// Trains on the "train" split, reports on "val", writes evaluator.json + evaluator.pt to out_dir.
-EvaluatorTrainSummary train_evaluator(const EvaluatorTrainOptions& options, const ProgressFn& progress = {});
+// Caption -> word ids of the evaluator's vocabulary (unknown words -> <unk>, no WordNet), at most max_words;
+// an empty caption gives one <unk>.
+std::vector<int64_t> evaluator_word_ids(const Vocabulary& vocabulary, const std::string& caption, int64_t max_words);
+// Word ids padded into (B, W) with their lengths (B,).
+std::pair<torch::Tensor, torch::Tensor> collate_evaluator_words(const std::vector<std::vector<int64_t>>& captions);
+// Normalised (L, 263) clips, L multiples of 4, zero-padded into (B, Lmax, 263), with their lengths (B,).
+std::pair<torch::Tensor, torch::Tensor> collate_evaluator_motions(const std::vector<torch::Tensor>& clips);
 
 // A trained evaluator, inference only. Motions are raw (unnormalised) features; longer than max_frames they are
 // cut to their first max_frames rows; every motion is cropped to a multiple of 4 rows (at least 4 needed).

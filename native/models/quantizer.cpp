@@ -29,12 +29,24 @@ torch::Tensor QuantizerImpl::lookup(const torch::Tensor& indices) const {
   return torch::embedding(codebook_, indices).permute({0, 2, 1});
 }
 
-void QuantizerImpl::initialise(const torch::Tensor& flat) {
-  torch::NoGradGuard no_grad;
-  int64_t n = flat.size(0);
+torch::Tensor QuantizerImpl::random_rows(const torch::Tensor& flat, bool gather) const {
+  const int64_t local = flat.size(0), ranks = shards_ ? shards_->world_size() : 1, n = local * ranks;
   torch::Tensor rows = n >= codebook_size_ ? torch::randperm(n, torch::kLong).narrow(0, 0, codebook_size_)
                                            : torch::randint(n, {codebook_size_}, torch::kLong);
-  codebook_.copy_(flat.index_select(0, rows));
+  if (!gather) return {};
+  if (ranks == 1) return flat.index_select(0, rows);
+  // Each rank fills the picked rows it holds and leaves zeros elsewhere; the sum is the whole batch's pick.
+  const int64_t first = shards_->rank() * local;
+  torch::Tensor mine = (rows >= first) & (rows < first + local);
+  torch::Tensor picked = torch::zeros({codebook_size_, code_dim_}, flat.options());
+  picked.index_put_({mine}, flat.index_select(0, rows.masked_select(mine) - first));
+  shards_->sum(picked);
+  return picked;
+}
+
+void QuantizerImpl::initialise(const torch::Tensor& flat) {
+  torch::NoGradGuard no_grad;
+  codebook_.copy_(random_rows(flat, true));
   ema_sum_.copy_(codebook_);
   ema_count_.fill_(1.0);
   initialised_.fill_(1.0);
@@ -46,18 +58,24 @@ void QuantizerImpl::update_codebook(const torch::Tensor& flat, const torch::Tens
   onehot.scatter_(1, indices.unsqueeze(1), 1.0);
   torch::Tensor count = onehot.sum(0);
   torch::Tensor sum = torch::matmul(onehot.t(), flat);
+  if (shards_) {
+    torch::Tensor both = torch::cat({count.unsqueeze(1), sum}, 1);
+    shards_->sum(both);
+    count = both.select(1, 0);
+    sum = both.narrow(1, 1, code_dim_);
+  }
   ema_count_.mul_(decay_).add_(count, 1.0 - decay_);
   ema_sum_.mul_(decay_).add_(sum, 1.0 - decay_);
 
   torch::Tensor alive = ema_count_ >= 1.0;
   // Dead codes restart from random encoder outputs of this batch as fresh codes with count 1.
-  int64_t n = flat.size(0);
-  torch::Tensor rows = n >= codebook_size_ ? torch::randperm(n, torch::kLong).narrow(0, 0, codebook_size_)
-                                           : torch::randint(n, {codebook_size_}, torch::kLong);
-  torch::Tensor random_codes = flat.index_select(0, rows);
-  torch::Tensor alive_col = alive.unsqueeze(1);
-  ema_sum_.copy_(torch::where(alive_col, ema_sum_, random_codes));
-  ema_count_.copy_(torch::where(alive, ema_count_, torch::ones_like(ema_count_)));
+  // Drawn even when every code is alive, so that the random stream stays the same; gathered only when used.
+  const bool any_dead = !alive.all().item<bool>();
+  torch::Tensor random_codes = random_rows(flat, any_dead);
+  if (any_dead) {
+    ema_sum_.copy_(torch::where(alive.unsqueeze(1), ema_sum_, random_codes));
+    ema_count_.copy_(torch::where(alive, ema_count_, torch::ones_like(ema_count_)));
+  }
   codebook_.copy_(ema_sum_ / ema_count_.unsqueeze(1));
 }
 
@@ -69,6 +87,7 @@ QuantizerOutput QuantizerImpl::forward(const torch::Tensor& x) {
 
   QuantizerOutput out;
   torch::Tensor counts = torch::bincount(idx, {}, codebook_size_).to(torch::kFloat32);
+  if (shards_ && is_training()) shards_->sum(counts);  // the whole batch's perplexity on every rank
   torch::Tensor p = counts / counts.sum();
   out.perplexity = torch::exp(-(p * torch::log(p + 1e-10)).sum());
   if (is_training()) update_codebook(flat.detach(), idx);

@@ -3,7 +3,19 @@
 #pragma once
 #include <torch/torch.h>
 
+#include <memory>
+
 namespace moddm {
+
+// Data-parallel training: each rank quantises a contiguous, equal share of the global batch, and the codebook
+// update must see the whole batch so that every rank keeps the same codebook (training/distributed.h).
+class BatchShards {
+ public:
+  virtual ~BatchShards() = default;
+  virtual int rank() const = 0;
+  virtual int world_size() const = 0;
+  virtual void sum(torch::Tensor& t) const = 0;  // over all ranks, in place
+};
 
 struct QuantizerOutput {
   torch::Tensor quantized;   // (B, h, T): code vectors with straight-through gradients to the input
@@ -28,6 +40,10 @@ class QuantizerImpl : public torch::nn::Module {
   void update_codebook(const torch::Tensor& flat, const torch::Tensor& indices);
   // Fills the codebook from flat (N, h) inputs (random rows, repeated when N < K).
   void initialise(const torch::Tensor& flat);
+  // With shards, `flat` in forward, update_codebook and initialise is this rank's share of the global batch:
+  // code counts and sums are summed over the ranks before the EMA step, and initial and restarted codes are
+  // the rows one process would pick from the whole batch (same draw on every rank).
+  void set_shards(std::shared_ptr<const BatchShards> shards) { shards_ = std::move(shards); }
 
   int64_t codebook_size() const { return codebook_size_; }
   int64_t code_dim() const { return code_dim_; }
@@ -39,8 +55,11 @@ class QuantizerImpl : public torch::nn::Module {
  private:
   int64_t codebook_size_, code_dim_;
   double decay_;
+  std::shared_ptr<const BatchShards> shards_;
   torch::Tensor codebook_, ema_count_, ema_sum_, initialised_;
   torch::Tensor squared_distances(const torch::Tensor& flat) const;  // (N, K), up to a per-row constant
+  // K random rows of the (global) batch, repeated when it has fewer than K; undefined unless `gather`.
+  torch::Tensor random_rows(const torch::Tensor& flat, bool gather) const;
 };
 TORCH_MODULE(Quantizer);
 

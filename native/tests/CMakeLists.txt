@@ -7,6 +7,9 @@ foreach(layer motion text dataset models training eval)
   if(TEST_SOURCES)
     add_executable(${layer}_tests ${TEST_SOURCES})
     target_link_libraries(${layer}_tests PRIVATE moddm_${layer} GTest::gtest_main)
+    if(layer STREQUAL "eval")
+      target_link_libraries(eval_tests PRIVATE moddm_training)  # a trained evaluator as the tests' fixture
+    endif()
     target_compile_definitions(${layer}_tests PRIVATE
       MODDM_FIXTURES="${MODDM_FIXTURES}" MODDM_SHARED_DATA="${MODDM_SHARED_DATA}"
       MODDM_SOURCE_DIR="${MODDM_SOURCE_DIR}")

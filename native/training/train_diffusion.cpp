@@ -11,10 +11,10 @@
 #include <sstream>
 #include <stdexcept>
 
-#include "training/training_log.h"
 #include "models/diffusion_loss.h"
 #include "models/model_file.h"
 #include "models/torch_runtime.h"
+#include "training/trainer.h"
 
 namespace fs = std::filesystem;
 
@@ -25,105 +25,8 @@ namespace {
 // MotionDiffusion's word embedding [vocabulary, width], the one tensor that grows with the vocabulary.
 constexpr const char* kWordEmbeddingName = "text_encoder.words.weight";
 
-torch::Tensor string_tensor(const std::string& s) {
-  auto t = torch::empty({int64_t(s.size())}, torch::kUInt8);
-  std::memcpy(t.data_ptr<uint8_t>(), s.data(), s.size());
-  return t;
-}
-
-std::string tensor_string(const torch::Tensor& t) {
-  auto c = t.contiguous();
-  return std::string(reinterpret_cast<const char*>(c.data_ptr<uint8_t>()), size_t(c.numel()));
-}
-
-std::string format_double(double v, int precision = 6) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "%.*g", precision, v);
-  return buf;
-}
-
 std::string cache_key(const MotionTokenizer& tokenizer, const TokenSearch& search) {
   return std::to_string(std::hash<std::string>{}(tokenizer.manifest().dump() + search.to_json().dump()));
-}
-
-struct Checkpoint {
-  int64_t step = 0;
-  double seconds = 0;
-  double best_loss = INFINITY;
-  int64_t best_step = -1;
-};
-
-void save_checkpoint(const std::string& path, MotionDiffusion& model, const Vocabulary& vocabulary,
-                     const torch::optim::Optimizer& optimizer, const StepSampler& steps, const Checkpoint& c,
-                     const torch::Generator& gen, const std::mt19937_64& rng) {
-  torch::serialize::OutputArchive archive, weights, optim;
-  for (const auto& [name, t] : model_file::module_tensors(*model)) weights.write(name, t.detach());
-  optimizer.save(optim);
-  archive.write("model", weights);
-  archive.write("optimizer", optim);
-  archive.write("config", string_tensor(model->config().to_json().dump()));
-  archive.write("vocabulary", string_tensor(vocabulary.to_json().dump()));
-  archive.write("step", torch::tensor(c.step, torch::kLong));
-  archive.write("seconds", torch::tensor(c.seconds, torch::kFloat64));
-  archive.write("best_loss", torch::tensor(c.best_loss, torch::kFloat64));
-  archive.write("best_step", torch::tensor(c.best_step, torch::kLong));
-  archive.write("step_history", const_cast<StepSampler&>(steps).history());
-  archive.write("step_counts", const_cast<StepSampler&>(steps).counts());
-  archive.write("torch_rng", gen.get_state());
-  std::ostringstream os;
-  os << rng;
-  archive.write("batch_rng", string_tensor(os.str()));
-  const std::string tmp = path + ".tmp";
-  archive.save_to(tmp);
-  fs::rename(tmp, path);
-}
-
-void read_checkpoint_header(const std::string& path, DiffusionConfig& config, Vocabulary& vocabulary) {
-  try {
-    torch::serialize::InputArchive archive;
-    archive.load_from(path);
-    torch::Tensor t;
-    archive.read("config", t);
-    config = DiffusionConfig::from_json(nlohmann::json::parse(tensor_string(t)));
-    archive.read("vocabulary", t);
-    vocabulary = Vocabulary::from_json(nlohmann::json::parse(tensor_string(t)));
-  } catch (const c10::Error&) {
-    throw std::runtime_error("checkpoint " + path + " is truncated or corrupt; delete it to start afresh");
-  }
-}
-
-Checkpoint load_checkpoint(const std::string& path, MotionDiffusion& model, torch::optim::Optimizer& optimizer,
-                           StepSampler& steps, torch::Generator& gen, std::mt19937_64& rng) {
-  Checkpoint c;
-  try {
-    torch::serialize::InputArchive archive, optim;
-    archive.load_from(path);
-    model_file::assign_module_tensors(*model, model_file::read_archive_tensors(archive, "model"), path);
-    archive.read("optimizer", optim);
-    optimizer.load(optim);
-    const auto read = [&archive](const char* key) { return model_file::read_archive_tensor(archive, key); };
-    c.step = read("step").item<int64_t>();
-    c.seconds = read("seconds").item<double>();
-    c.best_loss = read("best_loss").item<double>();
-    c.best_step = read("best_step").item<int64_t>();
-    steps.history().copy_(read("step_history"));
-    steps.counts().copy_(read("step_counts"));
-    gen.set_state(read("torch_rng"));
-    std::istringstream is(tensor_string(read("batch_rng")));
-    is >> rng;
-  } catch (const c10::Error& e) {
-    throw std::runtime_error("checkpoint " + path + " is truncated or corrupt (" +
-                             std::string(e.what_without_backtrace()).substr(0, 160) + "); delete it to start afresh");
-  }
-  return c;
-}
-
-double learning_rate(const TrainDiffusionOptions& o, int64_t step) {
-  if (step < o.warmup) return o.lr * double(step + 1) / double(o.warmup);
-  double progress = double(step - o.warmup) / double(std::max<int64_t>(1, o.iterations - o.warmup));
-  progress = std::min(1.0, progress);
-  double cosine = 0.5 * (1.0 + std::cos(M_PI * progress));
-  return o.lr * (o.final_lr_fraction + (1.0 - o.final_lr_fraction) * cosine);
 }
 
 std::vector<std::string> caption_texts(const std::vector<TokenClip>& clips) {
@@ -137,7 +40,7 @@ std::vector<std::string> caption_texts(const std::vector<TokenClip>& clips) {
 
 std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const MotionDataset& dataset,
                                         const std::string& cache_path, const TokenSearch& search,
-                                        const ProgressFn& progress) {
+                                        const ProgressFn& progress, bool write_cache) {
   const std::string key = cache_key(tokenizer, search);
   const int64_t fpt = tokenizer.config().frames_per_token();
   std::vector<TokenClip> clips(dataset.size());
@@ -173,7 +76,7 @@ std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const 
     cache["clips"].push_back({{"id", clips[i].id}, {"tokens", clips[i].tokens}});
     report_progress(progress, int64_t(i + 1), int64_t(dataset.size()), "tokenising " + dataset.split());
   }
-  if (!cache_path.empty()) model_file::write_text_atomic(cache_path, cache.dump());
+  if (!cache_path.empty() && write_cache) model_file::write_text_atomic(cache_path, cache.dump());
   return clips;
 }
 
@@ -287,11 +190,13 @@ DiffusionValidation validate_diffusion(MotionDiffusion& model, const MaskAndRepl
 }
 
 TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
-  auto log = [&](const std::string& line) {
-    if (o.log) o.log(line);
-  };
   if (o.iterations <= 0 || o.batch <= 0 || !(o.lr > 0))
     throw std::invalid_argument("iterations, batch and lr must be positive");
+  o.distributed.check_batch(o.batch);  // refused before the rendezvous
+  const Distributed ranks(o.distributed);
+  auto log = [&](const std::string& line) {
+    if (o.log && ranks.is_main()) o.log(line);
+  };
   configure_torch_threads(o.threads);
   MotionTokenizer tokenizer = MotionTokenizer::load(o.model_dir);
   const int64_t fpt = tokenizer.config().frames_per_token();
@@ -303,27 +208,34 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   const std::map<std::string, double> source_weights =
       o.source_weights.empty() ? std::map<std::string, double>{} : resolve_source_weights(train_set, o.source_weights);
   const bool has_val = fs::exists(fs::path(o.data_dir) / "val.txt");
+  // Rank 0 alone writes the token caches; the others read them when they are up to date.
   std::vector<TokenClip> train_clips = tokenize_dataset(
-      tokenizer, train_set, (fs::path(o.model_dir) / "tokens_train.json").string(), o.token_search, o.progress ? [&](int64_t d, int64_t n, const std::string& s) { return o.progress(0, o.iterations, s + " " + std::to_string(d) + "/" + std::to_string(n)); } : ProgressFn{});
+      tokenizer, train_set, (fs::path(o.model_dir) / "tokens_train.json").string(), o.token_search, o.progress && ranks.is_main() ? [&](int64_t d, int64_t n, const std::string& s) { return o.progress(0, o.iterations, s + " " + std::to_string(d) + "/" + std::to_string(n)); } : ProgressFn{}, ranks.is_main());
   std::vector<TokenClip> val_clips;
   if (has_val) {
     MotionDataset val_set = MotionDataset::load(o.data_dir, "val", dopts);
-    val_clips =
-        tokenize_dataset(tokenizer, val_set, (fs::path(o.model_dir) / "tokens_val.json").string(), o.token_search);
+    val_clips = tokenize_dataset(tokenizer, val_set, (fs::path(o.model_dir) / "tokens_val.json").string(),
+                                 o.token_search, {}, ranks.is_main());
   } else {
     log("no " + (fs::path(o.data_dir) / "val.txt").string() + ": training without validation");
   }
 
-  const std::string checkpoint_path = (fs::path(o.model_dir) / kDiffusionCheckpoint).string();
+  const CheckpointFile checkpoint((fs::path(o.model_dir) / kDiffusionCheckpoint).string(), "best_loss");
   const std::string log_path = (fs::path(o.model_dir) / kDiffusionTrainLog).string();
-  const bool resuming = o.resume && fs::exists(checkpoint_path);
-  if (o.resume && !resuming) log("no checkpoint at " + checkpoint_path + "; starting afresh");
+  const bool resuming = o.resume && fs::exists(checkpoint.path());
+  if (o.resume && !resuming) log("no checkpoint at " + checkpoint.path() + "; starting afresh");
 
   DiffusionConfig config = o.config;
   Vocabulary vocabulary;
   MotionDiffusion initial{nullptr};
   if (resuming) {
-    read_checkpoint_header(checkpoint_path, config, vocabulary);
+    checkpoint.read([&](torch::serialize::InputArchive& archive) {
+      torch::Tensor t;
+      archive.read("config", t);
+      config = DiffusionConfig::from_json(nlohmann::json::parse(tensor_string(t)));
+      archive.read("vocabulary", t);
+      vocabulary = Vocabulary::from_json(nlohmann::json::parse(tensor_string(t)));
+    });
   } else if (!o.init_from.empty()) {
     nlohmann::json manifest;
     initial = load_diffusion(o.init_from, vocabulary, manifest);
@@ -350,7 +262,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   }
   config.validate();
   if (config.denoiser.num_codes != tokenizer.codebook_size())
-    throw std::runtime_error((initial ? "--init-from " + o.init_from : "checkpoint " + checkpoint_path) +
+    throw std::runtime_error((initial ? "--init-from " + o.init_from : "checkpoint " + checkpoint.path()) +
                              " was trained on a VQ-VAE of " + std::to_string(config.denoiser.num_codes) +
                              " codes, " + o.model_dir + " has " + std::to_string(tokenizer.codebook_size()) +
                              (initial ? "" : "; delete the checkpoint to start afresh"));
@@ -384,36 +296,52 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     model_file::assign_module_tensors(*model, tensors, o.init_from);
     log("initialised from " + o.init_from);
   }
+  // Dropout masks differ between ranks (each draws its own rows' masks); rank 0 keeps the one-process stream.
+  if (ranks.rank() > 0) torch::manual_seed(o.seed + static_cast<uint64_t>(ranks.rank()));
   MaskAndReplaceSchedule schedule(config.denoiser.num_codes, config.denoiser.steps);
   StepSampler step_sampler(config.denoiser.steps);
   torch::optim::AdamW optimizer(model->parameters(), torch::optim::AdamWOptions(o.lr).betas({0.9, 0.96}).weight_decay(o.weight_decay));
   auto gen = at::make_generator<at::CPUGeneratorImpl>(o.seed);
   std::mt19937_64 rng(o.seed);
-  Checkpoint state;
+  TrainingState state;
+  const auto write_extra = [&](torch::serialize::OutputArchive& archive) {
+    archive.write("config", string_tensor(model->config().to_json().dump()));
+    archive.write("vocabulary", string_tensor(vocabulary.to_json().dump()));
+    archive.write("step_history", step_sampler.history());
+    archive.write("step_counts", step_sampler.counts());
+    archive.write("torch_rng", gen.get_state());
+    archive.write("batch_rng", rng_tensor(rng));
+  };
   if (resuming) {
-    state = load_checkpoint(checkpoint_path, model, optimizer, step_sampler, gen, rng);
-    log("resumed from " + checkpoint_path + " at step " + std::to_string(state.step));
-    truncate_training_log(log_path, state.step);
-  } else {
-    fs::create_directories(o.model_dir);
-    std::ofstream(log_path, std::ios::trunc) << "step,lr,loss,vb,aux,val_loss,val_vb,val_aux,iterations_per_second\n";
+    state = checkpoint.load(*model, optimizer, [&](torch::serialize::InputArchive& archive) {
+      const auto read = [&archive](const char* key) { return model_file::read_archive_tensor(archive, key); };
+      step_sampler.history().copy_(read("step_history"));
+      step_sampler.counts().copy_(read("step_counts"));
+      gen.set_state(read("torch_rng"));
+      set_rng(rng, read("batch_rng"));
+    });
+    log("resumed from " + checkpoint.path() + " at step " + std::to_string(state.step));
   }
-  std::ofstream csv(log_path, std::ios::app);
+  const auto csv = open_training_log(log_path, "step,lr,loss,vb,aux,val_loss,val_vb,val_aux,iterations_per_second",
+                                     resuming, state.step, ranks);
   const auto num_params = [&] {
     int64_t n = 0;
     for (const auto& p : model->parameters()) n += p.numel();
     return n;
   }();
   log("model: " + std::to_string(num_params) + " parameters; config " + config.to_json().dump());
+  if (ranks.world_size() > 1)
+    log("data-parallel: " + std::to_string(ranks.world_size()) + " ranks, " + std::to_string(o.batch / ranks.world_size()) +
+        " rows of each batch of " + std::to_string(o.batch) + " per rank; " +
+        format_figure(Distributed::gradient_bytes(model->parameters()) / 1e6, 3) + " MB of gradients per step");
 
   TrainDiffusionResult result;
   result.best_step = state.best_step;
-  const auto started = std::chrono::steady_clock::now();
   const double seconds_before = state.seconds;
   const int64_t first_step = state.step;
-  auto elapsed = [&] {
-    return seconds_before + std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-  };
+  TrainerOptions to = trainer_options(o);
+  to.stop_after = o.stop_after;
+  Trainer trainer(to, {o.lr, o.warmup, o.iterations, o.final_lr_fraction}, optimizer, state, ranks, csv.get());
   auto summary = [&](int64_t step) {
     nlohmann::json s = {{"data_dir", o.data_dir},
                         {"step", step},
@@ -424,7 +352,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},
                         {"threads", o.threads},
                         {"token_search", o.token_search.to_json()},
-                        {"seconds", elapsed()},
+                        {"seconds", trainer.elapsed()},
                         {"train_clips", train_clips.size()},
                         {"train_captions", train_segments.size()},
                         {"val_captions", val_segments.size()},
@@ -437,19 +365,18 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"command_line", o.command_line}};
     return s;
   };
+  // Every rank validates (the same samples, the same result), so that none waits on rank 0 past the timeout.
   auto run_validation = [&](int64_t step) {
     if (val_segments.empty()) return;
     DiffusionValidation v = validate_diffusion(model, schedule, val_clips, val_segments, o.val_samples, o.batch, o.seed + 7);
     result.last = v;
-    if (v.loss < state.best_loss) {
-      state.best_loss = v.loss;
-      state.best_step = step;
+    if (trainer.improves(step, v.loss)) {
       result.best = v;
       result.best_step = step;
-      save_diffusion(o.model_dir, model, vocabulary, summary(step));
+      if (ranks.is_main()) save_diffusion(o.model_dir, model, vocabulary, summary(step));
     }
-    log("step " + std::to_string(step) + ": validation loss " + format_double(v.loss, 5) + " (vb " +
-        format_double(v.vb, 5) + ", -log p(x0) " + format_double(v.aux, 5) + "); best at step " +
+    log("step " + std::to_string(step) + ": validation loss " + format_figure(v.loss, 5) + " (vb " +
+        format_figure(v.vb, 5) + ", -log p(x0) " + format_figure(v.aux, 5) + "); best at step " +
         std::to_string(state.best_step));
   };
 
@@ -463,24 +390,13 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     const std::vector<double> weights = source_item_weights(segment_sources, source_weights);
     pick_weighted = std::discrete_distribution<size_t>(weights.begin(), weights.end());
     std::string line = "source weights of the training captions:";
-    for (const auto& [name, w] : source_weights) line += " " + name + " " + format_double(w, 3);
+    for (const auto& [name, w] : source_weights) line += " " + name + " " + format_figure(w, 3);
     log(line);
   }
   std::uniform_real_distribution<double> unit(0.0, 1.0);
-  double run_loss = 0, run_vb = 0, run_aux = 0;
-  int64_t run_n = 0;
-  auto window_start = std::chrono::steady_clock::now();
-  int64_t window_steps = 0;
-  double ips = 0;
-  int64_t step = state.step;
-  const int64_t last_step = o.stop_after > 0 ? std::min(o.stop_after, o.iterations) : o.iterations;
-  while (step < last_step) {
-    if (o.stop && o.stop->load()) {
-      result.interrupted = true;
-      break;
-    }
-    const double lr = learning_rate(o, step);
-    for (auto& group : optimizer.param_groups()) static_cast<torch::optim::AdamWOptions&>(group.options()).lr(lr);
+  Trainer::Hooks hooks;
+  hooks.step = [&](int64_t, double) {
+    // The whole batch and its noise, drawn alike on every rank; the networks run on this rank's rows only.
     std::vector<const TokenSegment*> rows;
     std::vector<bool> drop;
     for (int64_t b = 0; b < o.batch; ++b) {
@@ -492,64 +408,50 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     auto [t, p_t] = step_sampler.sample(o.batch, gen);
     auto x0 = batch.tokens.clamp_max(schedule.num_codes() - 1);
     auto x_t = schedule.q_sample(x0, t, gen);
-    auto logits = model->forward(x_t, t, batch.valid, model->condition(batch.word_ids, drop));
-    DiffusionLoss l = diffusion_loss(schedule, x0, x_t, t, logits, batch.valid, p_t, config.aux_weight);
+    const auto [begin, end] = ranks.shard(o.batch);
+    const std::vector<std::vector<int64_t>> words(batch.word_ids.begin() + begin, batch.word_ids.begin() + end);
+    const std::vector<bool> dropped(drop.begin() + begin, drop.begin() + end);
+    auto logits = model->forward(ranks.shard_rows(x_t), ranks.shard_rows(t), ranks.shard_rows(batch.valid),
+                                 model->condition(words, dropped));
+    DiffusionLoss l = diffusion_loss(schedule, ranks.shard_rows(x0), ranks.shard_rows(x_t), ranks.shard_rows(t), logits,
+                                     ranks.shard_rows(batch.valid), ranks.shard_rows(p_t), config.aux_weight);
+    // The loss is per valid token of the whole batch: this rank's part is its rows' tokens' share.
+    const torch::Tensor tokens = batch.valid.to(torch::kFloat32).sum(1).clamp_min(1.0);
+    const double share = ranks.shard_rows(tokens).sum().item<double>() / tokens.sum().item<double>();
     optimizer.zero_grad();
-    l.loss.backward();
+    (l.loss * (share * ranks.world_size())).backward();
+    ranks.average_gradients(model->parameters());
     if (o.clip_grad_norm > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), o.clip_grad_norm);
     optimizer.step();
-    step_sampler.update(t, l.vb);
-    const double loss = l.loss.item<double>();
-    if (!std::isfinite(loss))
-      throw std::runtime_error("training diverged at step " + std::to_string(step) +
-                               " (non-finite loss); lower --lr or resume from the last checkpoint");
-    ++step;
-    ++window_steps;
-    run_loss += loss;
-    run_vb += l.vb.mean().item<double>();
-    run_aux += l.aux.mean().item<double>();
-    ++run_n;
-    result.last_train_loss = loss;
-    const bool val_now = o.val_every > 0 && step % o.val_every == 0;
-    if (step % o.log_every == 0 || step == o.iterations || val_now) {
-      double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - window_start).count();
-      ips = secs > 0 ? double(window_steps) / secs : 0;
-      if (val_now || step == o.iterations) run_validation(step);
-      csv << step << "," << format_double(lr) << "," << format_double(run_loss / run_n) << ","
-          << format_double(run_vb / run_n) << "," << format_double(run_aux / run_n) << ","
-          << (val_now || step == o.iterations ? format_double(result.last.loss) : "") << ","
-          << (val_now || step == o.iterations ? format_double(result.last.vb) : "") << ","
-          << (val_now || step == o.iterations ? format_double(result.last.aux) : "") << "," << format_double(ips, 4)
-          << "\n";
-      csv.flush();
-      run_loss = run_vb = run_aux = 0;
-      run_n = 0;
-      window_start = std::chrono::steady_clock::now();
-      window_steps = 0;
-    }
-    if (o.checkpoint_every > 0 && step % o.checkpoint_every == 0 && step < o.iterations) {
-      state.step = step;
-      state.seconds = elapsed();
-      save_checkpoint(checkpoint_path, model, vocabulary, optimizer, step_sampler, state, gen, rng);
-    }
-    if (o.progress) {
-      char status[96];
-      std::snprintf(status, sizeof status, "loss %.4f lr %.2g", loss, lr);
-      if (!o.progress(step, o.iterations, status)) {
-        result.interrupted = true;
-        break;
-      }
-    }
-  }
-  state.step = step;
-  state.seconds = elapsed();
-  save_checkpoint(checkpoint_path, model, vocabulary, optimizer, step_sampler, state, gen, rng);
-  if (val_segments.empty() && !result.interrupted) save_diffusion(o.model_dir, model, vocabulary, summary(step));
-  result.step = step;
+    step_sampler.update(t, ranks.gather_rows(l.vb.detach(), o.batch));
+    const double rows_share = 1.0 / static_cast<double>(o.batch);
+    return std::vector<double>{l.loss.item<double>() * share, l.vb.sum().item<double>() * rows_share,
+                               l.aux.sum().item<double>() * rows_share};
+  };
+  hooks.status = [&](const std::vector<double>& f, double lr) {
+    result.last_train_loss = f[0];
+    char status[96];
+    std::snprintf(status, sizeof status, "loss %.4f lr %.2g", f[0], lr);
+    return std::string(status);
+  };
+  hooks.row = [&](const Trainer::Hooks::Row& r) {
+    if (r.validating) run_validation(r.step);
+    std::ostringstream row;
+    row << r.step << "," << format_figure(r.lr) << "," << format_figure(r.means[0]) << "," << format_figure(r.means[1])
+        << "," << format_figure(r.means[2]) << "," << (r.validating ? format_figure(result.last.loss) : "") << ","
+        << (r.validating ? format_figure(result.last.vb) : "") << ","
+        << (r.validating ? format_figure(result.last.aux) : "") << "," << format_figure(r.steps_per_second, 4);
+    return row.str();
+  };
+  hooks.save_checkpoint = [&] { checkpoint.save(*model, optimizer, trainer.state(), write_extra); };
+  result.interrupted = trainer.run(hooks);
+  if (val_segments.empty() && !result.interrupted && ranks.is_main())
+    save_diffusion(o.model_dir, model, vocabulary, summary(state.step));
+  result.step = state.step;
   result.seconds = state.seconds;
   result.best_step = state.best_step;
   const double trained = state.seconds - seconds_before;
-  result.iterations_per_second = trained > 0 ? double(step - first_step) / trained : 0;
+  result.iterations_per_second = trained > 0 ? double(state.step - first_step) / trained : 0;
   return result;
 }
 

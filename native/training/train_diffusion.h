@@ -2,7 +2,8 @@
 // once with the model directory's VQ-VAE (cached next to it), the vocabulary is built from the training
 // captions, and the text encoder + denoiser are trained with VQ-Diffusion's objective (importance-sampled steps,
 // KL + auxiliary loss), caption dropout for classifier-free guidance, AdamW with warm-up and cosine decay,
-// periodic validation, CSV log, resumable checkpoints; the best-validation weights are kept as the model.
+// periodic validation, CSV log, resumable checkpoints (training/trainer.h); the best-validation weights are kept
+// as the model. Data-parallel over c10d.
 #pragma once
 #include <atomic>
 #include <cstdint>
@@ -15,6 +16,7 @@
 #include "models/motion_generator.h"
 #include "motion/progress.h"
 #include "training/window_sampler.h"
+#include "training/distributed.h"
 
 namespace moddm {
 
@@ -26,11 +28,12 @@ struct TokenClip {
 };
 
 // Encodes every clip of `dataset` with `tokenizer` and `search`, reusing cache_path when it was written for the
-// same clips, VQ-VAE weights and search (and rewriting it otherwise). An empty cache_path disables caching.
+// same clips, VQ-VAE weights and search (and rewriting it otherwise, when write_cache). An empty cache_path
+// disables caching.
 std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const MotionDataset& dataset,
                                         const std::string& cache_path,
                                         const TokenSearch& search = TokenSearch::nearest(),
-                                        const ProgressFn& progress = {});
+                                        const ProgressFn& progress = {}, bool write_cache = true);
 
 // One training example: a caption and the token range it describes.
 struct TokenSegment {
@@ -93,6 +96,7 @@ struct TrainDiffusionOptions {
   ProgressFn progress;
   std::function<void(const std::string&)> log;
   const std::atomic<bool>* stop = nullptr;
+  DistributedOptions distributed;  // ranks of a data-parallel run; `batch` is the global batch
 };
 
 struct DiffusionValidation {

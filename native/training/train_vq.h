@@ -1,6 +1,6 @@
 // Training loop of the motion tokenizer (VQ-VAE): AdamW with warm-up and cosine decay, gradient clipping,
 // periodic validation (reconstruction, MPJPE, codebook usage), CSV log, exact-resume checkpoints, and the
-// best-validation-MPJPE weights kept as the model.
+// best-validation-MPJPE weights kept as the model (training/trainer.h); data-parallel over c10d.
 #pragma once
 #include <atomic>
 #include <cstdint>
@@ -12,6 +12,8 @@
 #include "motion/progress.h"
 #include "motion/skeleton.h"
 #include "training/window_sampler.h"
+#include "eval/tokenizer_validation.h"
+#include "training/distributed.h"
 
 namespace moddm {
 
@@ -51,18 +53,7 @@ struct TrainVqOptions {
   ProgressFn progress;          // (step, iterations, status); returning false stops like `stop`
   std::function<void(const std::string&)> log;  // one line per validation/checkpoint
   const std::atomic<bool>* stop = nullptr;      // set (e.g. by SIGINT): checkpoint and return
-};
-
-struct VqValidation {
-  double reconstruction = 0;  // SmoothL1 on normalised features
-  double mpjpe_mm = 0;        // decoded vs real global joint positions (features_to_joints)
-  // Each frame's joints relative to its own pelvis, as MoMask/T2M-GPT report tokenizer MPJPE: the root
-  // trajectory's drift is left out.
-  double root_aligned_mpjpe_mm = 0;
-  double usage = 0;           // fraction of codes used on the validation set
-  double perplexity = 0;
-  int64_t clips = 0, frames = 0;
-  nlohmann::json to_json() const;
+  DistributedOptions distributed;               // ranks of a data-parallel run; `batch` is the global batch
 };
 
 struct TrainVqResult {
@@ -71,14 +62,8 @@ struct TrainVqResult {
   double seconds = 0;
   int64_t best_step = -1;
   VqValidation best, last;
+  torch::Tensor codebook;  // at the last step: the same on every rank of a data-parallel run
 };
-
-// Whole clips cropped to multiples of 4 frames, encoded with `search`; max_clips 0 means all.
-VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_clips = 0,
-                         const TokenSearch& search = {});
-
-// Cosine schedule with linear warm-up (step counts from 0).
-double vq_learning_rate(const TrainVqOptions& options, int64_t step);
 
 TrainVqResult train_vq(const TrainVqOptions& options);
 

@@ -4,6 +4,7 @@
 
 #include "eval/evaluation.h"
 #include "eval/evaluator.h"
+#include "training/train_evaluator.h"
 #include "motion/skeleton.h"
 #include "synthetic_dataset.h"
 

@@ -4,6 +4,7 @@
 #include <fstream>
 
 #include "eval/evaluator.h"
+#include "training/train_evaluator.h"
 #include "synthetic_dataset.h"
 #include "dataset/motion_dataset.h"
 
