@@ -84,15 +84,9 @@ def hit(action, m):
 
 
 def read_split(data, split):
-    with open(os.path.join(data, split + ".txt")) as f:
-        ids = [line.strip() for line in f if line.strip()]
-    labels = {}
-    with open(os.path.join(data, "labels.tsv")) as f:
-        header = f.readline().rstrip("\n").split("\t")
-        for line in f:
-            row = dict(zip(header, line.rstrip("\n").split("\t")))
-            labels[row["id"]] = row
-    return ids, labels
+    """A split of a prepared set, read by the module as training reads it, and the labels.tsv action of each clip."""
+    dataset = _moddm.Dataset(data, split)
+    return dataset, [dataset.labels(i)["content"] for i in range(len(dataset))]
 
 
 def main(argv):
@@ -108,24 +102,23 @@ def main(argv):
     parser.add_argument("--json")
     args = parser.parse_args(argv)
 
-    ids, labels = read_split(args.data, "test")
+    test, actions = read_split(args.data, "test")
     by_action = collections.defaultdict(list)
-    for clip in ids:  # mirrored copies (M...) included: their labels swap sides with their motion
-        by_action[labels[clip]["content"]].append(clip)
+    for clip, action in enumerate(actions):  # mirrored copies (M...) included: their labels swap sides with their motion
+        by_action[action].append(clip)
     generator = _moddm.Generator(args.model)
     rng = np.random.default_rng(args.seed)
     rows = {}
     start = time.time()
     for action in sorted(by_action):
         clips = by_action[action]
-        real = [hit(action, measures(np.load(os.path.join(args.data, "new_joints", c + ".npy")))) for c in clips]
+        real = [hit(action, measures(test.joints(c))) for c in clips]
         if real[0] is None:
             continue
         chosen = rng.choice(len(clips), size=min(args.captions, len(clips)), replace=False)
         generated, captions = [], []
         for k, index in enumerate(chosen):
-            with open(os.path.join(args.data, "texts", clips[index] + ".txt")) as f:
-                caption = f.readline().split("#")[0]
+            caption = test.captions(clips[index])[0]["text"]
             captions.append(caption)
             features = generator.generate(caption, args.seconds, steps=args.steps, guidance=args.guidance,
                                           seed=args.seed + k, count=args.variations)

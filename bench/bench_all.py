@@ -202,8 +202,7 @@ def bench_keying(table):
 
 def subset(data_dir, clips, into):
     """A prepared dataset of every n-th training clip of data_dir, as links under `into`."""
-    with open(os.path.join(data_dir, "train.txt")) as f:
-        ids = [line.strip() for line in f if line.strip()]
+    ids = _moddm.read_split_ids(data_dir, "train")
     ids = ids[::max(1, len(ids) // clips)][:clips]
     for name in ("new_joint_vecs", "texts"):
         os.makedirs(os.path.join(into, name))
@@ -222,19 +221,17 @@ def twin_segments(generator, data, token_cache):
     import json
     with open(token_cache) as f:
         clips = json.load(f)["clips"]
+    train = _moddm.Dataset(data, "train")
+    captions = {clip: train.captions(i) for i, clip in enumerate(train.ids)}
     out = []
     for clip in clips:
         tokens = clip["tokens"]
-        with open(os.path.join(data, "texts", clip["id"] + ".txt")) as f:
-            for line in f:
-                parts = line.strip().split("#")
-                if len(parts) < 4:
-                    continue
-                start, end = float(parts[2] or 0), float(parts[3] or 0)
-                part = tokens if start == 0 and end == 0 else tokens[round(start * 5):round(end * 5)]
-                ids = generator.encode_prompt(parts[0])
-                if len(part) >= 4 and ids:
-                    out.append((part, ids))
+        for caption in captions[clip["id"]]:
+            start, end = caption["start"], caption["end"]
+            part = tokens if start == 0 and end == 0 else tokens[round(start * 5):round(end * 5)]
+            ids = generator.encode_prompt(caption["text"])
+            if len(part) >= 4 and ids:
+                out.append((part, ids))
     return out
 
 

@@ -41,12 +41,13 @@ def main():
 
     tokenizer = _moddm.VqVae(args.model)
     frames_per_token = 2 ** tokenizer.config["down_sampling"]
-    names = open(os.path.join(args.data, f"{args.split}.txt")).read().split()[:: args.every]
+    data = _moddm.Dataset(args.data, args.split, captions=False)
+    clips = range(0, len(data), args.every)
     errors = {name: [] for name in swaps}
     real_turn, decoded_turn = [], []
     real_start, decoded_start = [], []
-    for name in names:
-        real = np.load(os.path.join(args.data, "new_joint_vecs", name + ".npy")).astype(np.float32)
+    for i in clips:
+        real = data.features(i)
         real = real[: len(real) // frames_per_token * frames_per_token]
         tokens = tokenizer.encode(real) if args.search is None else tokenizer.encode(real, search=args.search)
         decoded = tokenizer.decode(tokens)
@@ -60,7 +61,7 @@ def main():
         real_start.append(2 * real[:frames_per_token, yaw].sum())
         decoded_start.append(2 * decoded[:frames_per_token, yaw].sum())
 
-    print(f"{args.model} on {len(names)} {args.split} clips: global MPJPE (mm, mean over clips)")
+    print(f"{args.model} on {len(clips)} {args.split} clips: global MPJPE (mm, mean over clips)")
     for label, values in errors.items():
         print(f"  {label:40s} {np.mean(values):7.1f}")
     angles = {"turning kept (decoded / real heading change per clip)": (real_turn, decoded_turn),

@@ -47,12 +47,11 @@ def seam_jumps(joints, borders, reach=2):
 
 def real_bound(data, actions):
     """Largest frame-to-frame joint jump inside real test clips of each action."""
-    ids, labels = read_split(data, "test")
+    test, labels = read_split(data, "test")
     bound = {}
     for action in actions:
-        clips = [c for c in ids if labels[c]["content"] == action]
-        bound[action] = max(float(largest_step(np.load(os.path.join(data, "new_joints", c + ".npy"))).max())
-                            for c in clips)
+        bound[action] = max(float(largest_step(test.joints(c)).max()) for c, label in enumerate(labels)
+                            if label == action)
     return bound
 
 
@@ -75,12 +74,13 @@ CONTINUE_WITH = {"walk": ("a person waves with the right hand", "wave-right-hand
 
 def continuation(generator, data, clips, given_seconds, steps):
     """Continues real test clips with another action; see the module docstring, item 3."""
-    ids, labels = read_split(data, "test")
+    test, labels = read_split(data, "test")
+    ids = test.ids
     vq = _moddm.VqVae(generator.info["model_dir"])
     rows = []
     for action, (caption, new_action) in CONTINUE_WITH.items():
-        for clip in [c for c in ids if labels[c]["content"] == action and not c.startswith("M")][:clips]:
-            features = np.load(os.path.join(data, "new_joint_vecs", clip + ".npy"))
+        for index in [c for c, label in enumerate(labels) if label == action and not ids[c].startswith("M")][:clips]:
+            clip, features = ids[index], test.features(index)
             given = features[:int(given_seconds * FPS)]
             real = generator.joints(given)
             recon = generator.joints(vq.decode(vq.encode(given)))

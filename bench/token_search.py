@@ -31,10 +31,10 @@ def main():
 
     tokenizer = _moddm.VqVae(args.model)
     frames_per_token = 2 ** tokenizer.config["down_sampling"]
-    names = open(os.path.join(args.data, f"{args.split}.txt")).read().split()[:: args.every]
+    data = _moddm.Dataset(args.data, args.split, captions=False)
     clips = []
-    for name in names:
-        real = np.load(os.path.join(args.data, "new_joint_vecs", name + ".npy")).astype(np.float32)
+    for i in range(0, len(data), args.every):
+        real = data.features(i)
         real = real[: len(real) // frames_per_token * frames_per_token]
         clips.append((real, _moddm.features_to_joints(real)))
     frames = sum(len(real) for real, _ in clips)

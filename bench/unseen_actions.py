@@ -8,7 +8,7 @@ the ceiling of each test.
         [--variations 4] [--seconds 4] [--steps 100]
 """
 import argparse
-import glob
+import json
 import os
 import sys
 import time
@@ -52,12 +52,14 @@ def hit(action, joints):
 def real_ceiling(data, words):
     """Hit rate of the test on the real clips (mirrored copies included) whose captions hold one of `words`."""
     hits = {}
-    for path in sorted(glob.glob(os.path.join(data, "texts", "*.txt"))):
-        with open(path) as f:
-            captions = [line.split("#")[0].lower() for line in f]
-        if any(w in c for c in captions for w in words[1]):
-            clip = os.path.splitext(os.path.basename(path))[0]
-            hits[clip] = hit(words[0], np.load(os.path.join(data, "new_joints", clip + ".npy")))
+    with open(os.path.join(data, "dataset.json")) as f:
+        info = json.load(f)
+    for split in [split for split in ("train", "val", "test") if info[split + "_clips"]]:
+        clips = _moddm.Dataset(data, split)
+        for i, clip in enumerate(clips.ids):
+            captions = [c["text"].lower() for c in clips.captions(i)]
+            if any(w in c for c in captions for w in words[1]):
+                hits[clip] = hit(words[0], clips.joints(i))
     return hits
 
 

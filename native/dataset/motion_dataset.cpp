@@ -6,6 +6,7 @@
 #include <set>
 #include <stdexcept>
 
+#include "motion/feature_codec.h"
 #include "motion/npy.h"
 
 namespace fs = std::filesystem;
@@ -32,6 +33,16 @@ torch::Tensor read_feature_stats(const std::string& path, bool positive) {
     p[i] = static_cast<float>(v);
   }
   return t;
+}
+
+Joints read_clip_joints(const std::string& dir, const std::string& id) {
+  const std::string path = (fs::path(dir) / "new_joints" / (id + ".npy")).string();
+  if (!fs::exists(path)) throw std::runtime_error("clip '" + id + "' has no joint file " + path);
+  try {
+    return joints_from_npy(read_npy(path));
+  } catch (const std::invalid_argument& e) {
+    throw std::runtime_error(path + ": " + e.what());
+  }
 }
 
 std::vector<std::string> MotionDataset::sources() const {

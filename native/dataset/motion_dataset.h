@@ -1,6 +1,6 @@
 // A split of a prepared motion dataset in HumanML3D layout (written by `moddm prepare`), in memory:
 //   DIR/new_joint_vecs/<id>.npy (frames x 263), DIR/texts/<id>.txt, DIR/Mean.npy, DIR/Std.npy, DIR/<split>.txt,
-//   and DIR/labels.tsv's source of each clip. Training and evaluation read data sets so.
+//   and DIR/labels.tsv's source of each clip. Training, evaluation and the Python module read data sets so.
 // Features are kept raw (unnormalised) in one float32 tensor; normalisation happens per batch.
 #pragma once
 #include <torch/torch.h>
@@ -67,5 +67,9 @@ class MotionDataset {
 
 // Reads a (263,) Mean.npy or Std.npy, checking shape and finiteness (and positivity for std).
 torch::Tensor read_feature_stats(const std::string& path, bool positive);
+
+// DIR/new_joints/<id>.npy: the joint positions clip <id> was encoded from, one frame more than its feature rows.
+// Throws std::runtime_error naming the file when it is missing or not finite (T, 22, 3) joints.
+Joints read_clip_joints(const std::string& dir, const std::string& id);
 
 }  // namespace moddm
