@@ -1,4 +1,5 @@
 // `moddm tokens encode|decode|export`: motion features <-> VQ-VAE tokens, and fp16 model export.
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -103,8 +104,11 @@ int export_model(const std::vector<std::string>& argv) {
 // Reconstruction figures of a tokenizer on one split of a prepared dataset (the test split by default).
 int evaluate(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv);
-  args.allow_only(moddm::cli::with_token_search_flags({"model", "data", "split", "max-clips", "threads"}));
+  args.allow_only(moddm::cli::with_token_search_flags(
+      {"model", "data", "split", "max-clips", "threads", "per-clip", "json"}));
   moddm::configure_torch_threads(args.get_int("threads", 2));
+  const int64_t worst_clips = args.get_int("per-clip", 0);
+  if (worst_clips < 0) throw std::invalid_argument("--per-clip takes how many of the worst clips to list (0 or more)");
   auto tokenizer = moddm::MotionTokenizer::load(args.require("model"));
   moddm::MotionDatasetOptions options;
   options.captions = false;
@@ -125,12 +129,38 @@ int evaluate(const std::vector<std::string>& argv) {
               "MPJPE %.1f mm (root-aligned per frame)\ncodebook usage %.1f %%\nperplexity %.1f\n",
               split.c_str(), static_cast<long long>(v.clips), static_cast<long long>(v.frames), v.reconstruction,
               v.mpjpe_mm, v.root_aligned_mpjpe_mm, 100 * v.usage, v.perplexity);
+  const auto by_source = v.root_aligned_mpjpe_mm_by_source();
+  if (by_source.size() > 1)
+    for (const auto& [source, mm] : by_source)
+      std::printf("  source %s: %.1f mm root-aligned\n", source.empty() ? "(none)" : source.c_str(), mm);
+  if (worst_clips > 0) {
+    auto clips = v.per_clip;
+    std::sort(clips.begin(), clips.end(), [](const auto& a, const auto& b) {
+      return a.root_aligned_mpjpe_mm > b.root_aligned_mpjpe_mm;
+    });
+    clips.resize(std::min<size_t>(clips.size(), worst_clips));
+    std::printf("worst clips (root-aligned MPJPE):\n%-24s %-10s %7s %12s %10s\n", "clip", "source", "frames",
+                "root-aligned", "global");
+    for (const auto& c : clips)
+      std::printf("%-24s %-10s %7lld %9.1f mm %7.1f mm\n", c.id.c_str(), c.source.c_str(),
+                  static_cast<long long>(c.frames), c.root_aligned_mpjpe_mm, c.mpjpe_mm);
+  }
+  if (args.has("json")) {
+    nlohmann::json out = v.to_json();
+    out["split"] = split;
+    out["clips_detail"] = nlohmann::json::array();
+    for (const auto& c : v.per_clip) out["clips_detail"].push_back(c.to_json());
+    std::ofstream file(args.get("json", ""));
+    file << out.dump(1) << "\n";
+    if (!file) throw std::runtime_error("could not write " + args.get("json", "") + ": check the folder exists and is writable");
+  }
   return 0;
 }
 
 moddm::cli::RegisterCommand reg_evaluate("tokens evaluate",
                                          "reconstruction MPJPE and codebook usage on a split: --model M --data D "
-                                         "[--split test] [--max-clips N] [--search N] [--lookahead L] [--passes P]",
+                                         "[--split test] [--max-clips N] [--per-clip N (list the N worst clips)] [--json FILE (every "
+                                         "clip's figures)] [--search N] [--lookahead L] [--passes P]",
                                          evaluate);
 moddm::cli::RegisterCommand reg_encode("tokens encode", "motion features (.npy) -> tokens (.txt/.json)", encode);
 moddm::cli::RegisterCommand reg_decode("tokens decode", "tokens -> features (.npy) [--joints joints.npy]", decode);

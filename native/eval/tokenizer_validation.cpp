@@ -7,10 +7,32 @@
 
 namespace moddm {
 
+std::map<std::string, double> VqValidation::root_aligned_mpjpe_mm_by_source() const {
+  std::map<std::string, std::pair<double, int64_t>> sums;
+  for (const auto& c : per_clip) {
+    auto& [error, frames] = sums[c.source];
+    error += c.root_aligned_mpjpe_mm * c.frames;
+    frames += c.frames;
+  }
+  std::map<std::string, double> out;
+  for (const auto& [source, sum] : sums) out[source] = sum.first / std::max<int64_t>(sum.second, 1);
+  return out;
+}
+
 nlohmann::json VqValidation::to_json() const {
-  return {{"reconstruction", reconstruction}, {"mpjpe_mm", mpjpe_mm}, {"root_aligned_mpjpe_mm", root_aligned_mpjpe_mm},
+  return {{"reconstruction", reconstruction},
+          {"mpjpe_mm", mpjpe_mm},
+          {"root_aligned_mpjpe_mm", root_aligned_mpjpe_mm},
+          {"root_aligned_mpjpe_mm_by_source", root_aligned_mpjpe_mm_by_source()},
           {"codebook_usage", usage},
-          {"perplexity", perplexity}, {"clips", clips}, {"frames", frames}};
+          {"perplexity", perplexity},
+          {"clips", clips},
+          {"frames", frames}};
+}
+
+nlohmann::json ClipReconstruction::to_json() const {
+  return {{"id", id}, {"source", source}, {"frames", frames}, {"mpjpe_mm", mpjpe_mm},
+          {"root_aligned_mpjpe_mm", root_aligned_mpjpe_mm}};
 }
 
 VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_clips, const TokenSearch& search) {
@@ -39,15 +61,21 @@ VqValidation validate_vq(VqVae& model, const MotionDataset& val, int64_t max_cli
     torch::Tensor real = raw.to(torch::kFloat64).contiguous();
     Features real_features = Eigen::Map<const Features>(real.data_ptr<double>(), rows, kFeatureDim);
     Joints a = features_to_joints(decoded_features), b = features_to_joints(real_features);
+    double clip_error = 0, clip_aligned_error = 0;
     for (Eigen::Index r = 0; r < a.rows(); ++r) {
       const Eigen::RowVector3d root_error = a.row(r).segment<3>(0) - b.row(r).segment<3>(0);
       for (int j = 0; j < kNumJoints; ++j) {
         const Eigen::RowVector3d error = a.row(r).segment<3>(3 * j) - b.row(r).segment<3>(3 * j);
-        joint_error_sum += error.norm();
-        aligned_error_sum += (error - root_error).norm();
-        ++joint_count;
+        clip_error += error.norm();
+        clip_aligned_error += (error - root_error).norm();
       }
     }
+    joint_error_sum += clip_error;
+    aligned_error_sum += clip_aligned_error;
+    joint_count += a.rows() * kNumJoints;
+    const double per_joint_mm = 1000.0 / double(a.rows() * kNumJoints);
+    out.per_clip.push_back(
+        {val.clip(i).id, val.clip(i).source, rows, clip_error * per_joint_mm, clip_aligned_error * per_joint_mm});
     ++out.clips;
     out.frames += rows;
   }

@@ -2,12 +2,24 @@
 // reports, and the tokenizer's part of the metric suite.
 #pragma once
 #include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
 #include <nlohmann/json.hpp>
 
 #include "dataset/motion_dataset.h"
 #include "models/vqvae.h"
 
 namespace moddm {
+
+// One clip's reconstruction error, for finding which motions a tokenizer cannot represent.
+struct ClipReconstruction {
+  std::string id;
+  std::string source;
+  int64_t frames = 0;
+  double mpjpe_mm = 0, root_aligned_mpjpe_mm = 0;
+  nlohmann::json to_json() const;
+};
 
 struct VqValidation {
   double reconstruction = 0;  // SmoothL1 on normalised features
@@ -18,6 +30,10 @@ struct VqValidation {
   double usage = 0;           // fraction of codes used on the validation set
   double perplexity = 0;
   int64_t clips = 0, frames = 0;
+  std::vector<ClipReconstruction> per_clip;  // in the split's order
+  // Root-aligned MPJPE of each clip source (frame-weighted), so that a merged set's figure does not hide a small
+  // source behind a large one.
+  std::map<std::string, double> root_aligned_mpjpe_mm_by_source() const;
   nlohmann::json to_json() const;
 };
 

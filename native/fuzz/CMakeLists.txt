@@ -9,10 +9,10 @@ cmake_minimum_required(VERSION 3.18)
 
 if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
   set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files source_tables model_dir diffusion_dir)
-  # 0 (the test suite's default) replays the committed seeds, regression seeds included, once: the same inputs on
-  # every run, so a new finding of open-ended fuzzing cannot fail an unrelated change's CI. Fuzz for real with
-  # -DMODDM_FUZZ_SECONDS=60 (docs/TESTING.md).
-  set(MODDM_FUZZ_SECONDS 0 CACHE STRING "seconds each libFuzzer target fuzzes in the test suite (0: replay the seeds)")
+  # The test suite fuzzes each target for a minute from its seeds (regression seeds included). A fixed -seed makes
+  # a clean build's run the same sequence of inputs each time, so a finding can be replayed; 0 only replays the
+  # seeds (docs/TESTING.md).
+  set(MODDM_FUZZ_SECONDS 60 CACHE STRING "seconds each libFuzzer target fuzzes in the test suite (0: replay the seeds)")
   find_program(MODDM_CLANGXX NAMES clang++ clang++-14)
   if(NOT MODDM_CLANGXX)
     # Shown as skipped, so that scripts/test.sh fails rather than passing without the fuzz runs.
@@ -28,7 +28,7 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
     BUILD_ALWAYS ON
     INSTALL_COMMAND "")
   if(MODDM_FUZZ_SECONDS GREATER 0)
-    set(fuzz_length -max_total_time=${MODDM_FUZZ_SECONDS})
+    set(fuzz_length -max_total_time=${MODDM_FUZZ_SECONDS} -seed=1)
   else()
     set(fuzz_length -runs=0)
   endif()

@@ -36,6 +36,17 @@ void DenoiserConfig::validate() const {
   model_file::require_at_most(layers, 24, "denoiser: layers");
   model_file::require_at_most(heads, 64, "denoiser: heads");
   model_file::require_at_most(context_width, 1024, "denoiser: context_width");
+  model_file::require_network_size(network_values(), "denoiser");
+}
+
+int64_t DenoiserConfig::network_values() const {
+  const int64_t w = width;
+  const int64_t ada_norm = (steps + 1) * w + (w * 2 * w + 2 * w);
+  const int64_t self_attention = 4 * (w * w + w);
+  const int64_t cross_attention = 2 * (w * w + w) + 2 * (context_width * w + w);
+  const int64_t mlp = (w * 4 * w + 4 * w) + (4 * w * w + w);
+  const int64_t block = 2 * ada_norm + self_attention + cross_attention + 2 * w + mlp;
+  return (num_codes + 1) * w + max_tokens * w + layers * block + 2 * w + (w * num_codes + num_codes);
 }
 
 nlohmann::json DenoiserConfig::to_json() const {

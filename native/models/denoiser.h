@@ -23,6 +23,8 @@ struct DenoiserConfig {
   double dropout = 0.1;
 
   void validate() const;
+  // Parameters and buffers of a Denoiser built from this config, known before building it.
+  int64_t network_values() const;
   nlohmann::json to_json() const;
   static DenoiserConfig from_json(const nlohmann::json& j);
 };

@@ -184,6 +184,14 @@ void require_at_most(int64_t value, int64_t limit, const std::string& field) {
                                 std::to_string(limit) + " (bounded so that a damaged manifest cannot allocate gigabytes)");
 }
 
+void require_network_size(int64_t values, const std::string& network) {
+  if (values > kMaxNetworkValues)
+    throw std::invalid_argument(network + " would hold " + std::to_string(values) + " parameters, more than the limit of " +
+                                std::to_string(kMaxNetworkValues) +
+                                " (bounded so that a damaged manifest cannot allocate gigabytes); make it narrower or "
+                                "shallower");
+}
+
 nlohmann::json tensor_to_json(const torch::Tensor& t) {
   torch::Tensor c = t.detach().to(torch::kFloat64).contiguous().view(-1);
   const double* p = c.data_ptr<double>();

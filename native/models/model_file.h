@@ -44,6 +44,12 @@ void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, 
 // Throws std::invalid_argument naming `field` and the limit when value > limit. The config fields that size tensors
 // are bounded, so that a damaged or forged manifest is refused before it allocates gigabytes or hangs.
 void require_at_most(int64_t value, int64_t limit, const std::string& field);
+// Each field may be in range while their product is not (a VQ-VAE of width 4096 with four levels of eight residual
+// blocks holds 4.8 G values, 19 GB): the whole network is bounded too. 100 M values (400 MB in fp32) is about ten
+// times the shipped networks together.
+inline constexpr int64_t kMaxNetworkValues = 100'000'000;
+// Throws std::invalid_argument naming `network`, its size and the limit when values > kMaxNetworkValues.
+void require_network_size(int64_t values, const std::string& network);
 
 // (n,) float tensor <-> JSON array (Mean/Std in manifests).
 nlohmann::json tensor_to_json(const torch::Tensor& t);

@@ -40,6 +40,13 @@ void TextEncoderConfig::validate() const {
   model_file::require_at_most(heads, 64, "text encoder: heads");
   model_file::require_at_most(max_words, 256, "text encoder: max_words");
   model_file::require_at_most(null_tokens, 64, "text encoder: null_tokens");
+  model_file::require_network_size(network_values(), "text encoder");
+}
+
+int64_t TextEncoderConfig::network_values() const {
+  const int64_t d = width;
+  const int64_t layer = 2 * d + 4 * (d * d + d) + 2 * d + (d * 4 * d + 4 * d) + (4 * d * d + d);
+  return vocab_size * d + max_words * d + layers * layer + 2 * d + null_tokens * d;
 }
 
 nlohmann::json TextEncoderConfig::to_json() const {

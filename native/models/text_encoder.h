@@ -20,6 +20,8 @@ struct TextEncoderConfig {
   double dropout = 0.1;
 
   void validate() const;
+  // Parameters and buffers of a TextEncoder built from this config, known before building it.
+  int64_t network_values() const;
   nlohmann::json to_json() const;
   static TextEncoderConfig from_json(const nlohmann::json& j);
 };

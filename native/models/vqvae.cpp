@@ -42,6 +42,18 @@ void VqConfig::validate() const {
   require(commitment_beta >= 0 && joint_loss_weight >= 0 && trajectory_loss_weight >= 0 &&
               root_path_loss_weight >= 0 && global_joint_loss_weight >= 0,
           "loss weights must be non-negative");
+  model_file::require_network_size(network_values(), "VQ-VAE");
+}
+
+int64_t VqConfig::network_values() const {
+  const auto conv = [](int64_t in, int64_t out, int64_t k) { return in * out * k + out; };
+  const int64_t w = width;
+  const int64_t residual = res_depth * (conv(w, w, 3) + conv(w, w, 1));
+  const int64_t encoder = conv(input_dim, w, 3) + down_sampling * (conv(w, w, 4) + residual) + conv(w, code_dim, 3);
+  const int64_t decoder = conv(code_dim, w, 3) + down_sampling * (residual + conv(w, w, 3)) + conv(w, w, 3) +
+                          conv(w, input_dim, 3);
+  const int64_t quantizer = 2 * codebook_size * code_dim + codebook_size + 1;
+  return encoder + decoder + quantizer;
 }
 
 nlohmann::json VqConfig::to_json() const {

@@ -39,6 +39,8 @@ struct VqConfig {
 
   int64_t frames_per_token() const { return int64_t{1} << down_sampling; }
   void validate() const;
+  // Parameters and buffers (codebook and its EMA statistics included) of a VqVae built from this config.
+  int64_t network_values() const;
   nlohmann::json to_json() const;
   static VqConfig from_json(const nlohmann::json& j);  // throws on missing/invalid fields
 };

@@ -199,6 +199,14 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
                   static_cast<long long>(step), v.reconstruction, v.mpjpe_mm, v.root_aligned_mpjpe_mm, 100 * v.usage,
                   v.perplexity);
     std::string message = line;
+    const auto by_source = v.root_aligned_mpjpe_mm_by_source();
+    if (by_source.size() > 1) {
+      message += "  root-aligned by source:";
+      for (const auto& [source, mm] : by_source) {
+        std::snprintf(line, sizeof line, " %s %.1f mm", source.empty() ? "(none)" : source.c_str(), mm);
+        message += line;
+      }
+    }
     if (trainer.improves(step, v.mpjpe_mm)) {
       result.best = v;
       result.best_step = step;

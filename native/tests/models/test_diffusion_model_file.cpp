@@ -201,3 +201,41 @@ TEST(ModelFile, DiffusionConfigSizesAreBounded) {
   }
   fs::remove_all(dir);
 }
+
+// The size known before building is what the built network holds, so the limit on it is a limit on memory; a
+// manifest whose fields are each in range but whose network is not is refused naming the file.
+TEST(ModelFile, DiffusionNetworkSizeIsKnownBeforeBuildingAndBounded) {
+  auto held = [](const torch::nn::Module& m) {
+    int64_t n = 0;
+    for (const auto& p : m.parameters()) n += p.numel();
+    for (const auto& b : m.buffers()) n += b.numel();
+    return n;
+  };
+  DiffusionConfig odd = tiny_config();
+  odd.text.width = odd.denoiser.context_width = 12;
+  odd.text.heads = 3;
+  odd.text.null_tokens = 3;
+  odd.denoiser.width = 20;
+  odd.denoiser.heads = 5;
+  odd.denoiser.steps = 7;
+  for (const DiffusionConfig& c : {tiny_config(), odd}) {
+    EXPECT_EQ(c.denoiser.network_values(), held(*Denoiser(c.denoiser)));
+    EXPECT_EQ(c.text.network_values(), held(*TextEncoder(c.text)));
+  }
+
+  const fs::path dir = fs::temp_directory_path() / ("moddm_test_diffusion_size_" + std::to_string(::getpid()));
+  fs::remove_all(dir);
+  MotionDiffusion model(tiny_config());
+  save_diffusion(dir.string(), model, Vocabulary::build({"walk"}), nlohmann::json::object());
+  nlohmann::json j;
+  std::ifstream(dir / kDiffusionManifest) >> j;
+  j["config"]["denoiser"]["width"] = 1024;
+  j["config"]["denoiser"]["heads"] = 4;
+  j["config"]["denoiser"]["layers"] = 24;
+  std::ofstream(dir / kDiffusionManifest) << j.dump();
+  const std::string error = load_error(dir);
+  EXPECT_NE(error.find("denoiser would hold"), std::string::npos) << error;
+  EXPECT_NE(error.find("more than the limit of 100000000"), std::string::npos) << error;
+  EXPECT_NE(error.find((dir / kDiffusionManifest).string()), std::string::npos) << error;
+  fs::remove_all(dir);
+}

@@ -458,3 +458,32 @@ TEST(ModelFile, DamagedArchiveFoundByTheFuzzerIsACorruptFileError) {
   EXPECT_NE(error.find((dir / kVqWeights).string() + " is truncated or corrupt"), std::string::npos) << error;
   fs::remove_all(dir);
 }
+
+// The size known before building is what the built network holds, so the limit on it is a limit on memory.
+TEST(VqConfig, NetworkValuesAreWhatTheBuiltNetworkHolds) {
+  auto held = [](const VqVae& m) {
+    int64_t n = 0;
+    for (const auto& p : m->parameters()) n += p.numel();
+    for (const auto& b : m->buffers()) n += b.numel();
+    return n;
+  };
+  VqConfig shipped;
+  VqConfig odd = tiny_config();
+  odd.width = 24;
+  odd.code_dim = 5;
+  odd.codebook_size = 7;
+  odd.down_sampling = 3;
+  odd.res_depth = 2;
+  for (const VqConfig& c : {shipped, tiny_config(), odd}) EXPECT_EQ(c.network_values(), held(VqVae(c)));
+}
+
+TEST(VqConfig, RefusesANetworkOverTheSizeLimitThoughEveryFieldIsInRange) {
+  VqConfig c;
+  c.width = 4096;
+  c.down_sampling = 4;
+  c.res_depth = 8;
+  const std::string error = error_of([&] { VqConfig::from_json(c.to_json()); });
+  EXPECT_NE(error.find("VQ-VAE would hold " + std::to_string(c.network_values()) + " parameters, more than the limit of 100000000"),
+            std::string::npos)
+      << error;
+}

@@ -203,6 +203,37 @@ TEST(WindowSampler, StartsTheAskedShareOfWindowsAtAClipsFirstFrame) {
   fs::remove_all(dir);
 }
 
+TEST(TrainVq, ValidationBreaksTheErrorDownByClipAndBySource) {
+  fs::path data = make_tiny_dataset("per_source");
+  // val holds clip4 and clip5: one from each of two sources.
+  std::ofstream(data / "labels.tsv") << "id\tsource\tcontent\tstyle\tdataset\nclip4\tm4\t\t\tfirst\nclip5\tm5\t\t\tsecond\n";
+  MotionDatasetOptions vo;
+  vo.captions = false;
+  MotionDataset val = MotionDataset::load(data.string(), "val", vo);
+  torch::manual_seed(3);
+  VqVae model(tiny_options(data, data / "model").config);
+  const VqValidation v = validate_vq(model, val);
+  ASSERT_EQ(v.per_clip.size(), 2u);
+  EXPECT_EQ(v.per_clip[0].id, "clip4");
+  EXPECT_EQ(v.per_clip[1].source, "second");
+  double weighted = 0;
+  int64_t frames = 0;
+  for (const auto& c : v.per_clip) {
+    EXPECT_EQ(c.frames % 4, 0);
+    EXPECT_GT(c.root_aligned_mpjpe_mm, 0.0);
+    weighted += c.root_aligned_mpjpe_mm * c.frames;
+    frames += c.frames;
+  }
+  EXPECT_EQ(frames, v.frames);
+  EXPECT_NEAR(weighted / frames, v.root_aligned_mpjpe_mm, 1e-6);
+  const auto by_source = v.root_aligned_mpjpe_mm_by_source();
+  ASSERT_EQ(by_source.size(), 2u);
+  EXPECT_DOUBLE_EQ(by_source.at("first"), v.per_clip[0].root_aligned_mpjpe_mm);
+  EXPECT_DOUBLE_EQ(by_source.at("second"), v.per_clip[1].root_aligned_mpjpe_mm);
+  EXPECT_EQ(v.to_json()["root_aligned_mpjpe_mm_by_source"].size(), 2u);
+  fs::remove_all(data);
+}
+
 TEST(TrainVq, ShortRunLowersReconstructionLossAndSavesModel) {
   fs::path data = make_tiny_dataset("train"), model = data / "model";
   TrainVqOptions o = tiny_options(data, model);
