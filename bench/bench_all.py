@@ -289,6 +289,7 @@ def bench_training(table, moddm, model_dir, data_dir, generator, iterations, thr
         rates = [float(r[-1]) * BATCH for r in rows[1:]] or [float(r[-1]) * BATCH for r in rows]
         native_rate = statistics.median(rates)
         segments = twin_segments(generator, data, os.path.join(run, "tokens_train.json"))
+    twin.configure_threads(threads)  # as the native run's --threads
     twin_rate = BATCH / statistics.median(twin_train(model_dir, generator, segments, iterations))
     table.add(f"diffusion training, batch {BATCH}, AdamW (samples/s)", native_rate, twin_rate, unit="/s",
               faster_is="higher")
@@ -310,7 +311,8 @@ def main():
     p.add_argument("--build", default=os.path.join(ROOT, "build"))
     p.add_argument("--data", default=os.path.expanduser("~/data/bandai"), help="prepared dataset (read only)")
     p.add_argument("--runs", type=int, default=3)
-    p.add_argument("--threads", type=int, default=1, help="as `moddm generate`/`train` --threads")
+    p.add_argument("--threads", type=int, default=0, help="generation's cores, as `moddm generate --threads` (0: all)")
+    p.add_argument("--train-threads", type=int, default=1, help="as `moddm train diffusion --threads`")
     p.add_argument("--counts", type=int, nargs="+", default=[1, 4, 8])
     p.add_argument("--train-iterations", type=int, default=20)
     p.add_argument("--sections", nargs="+", choices=SECTIONS, default=SECTIONS)
@@ -319,8 +321,8 @@ def main():
     a = p.parse_args()
     moddm = a.moddm or os.path.join(a.build, "native", "cli", "moddm")
 
-    twin.configure_threads(a.threads)
-    generator = _moddm.Generator(a.model)
+    cores = twin.configure_generation_threads(a.threads)
+    generator = _moddm.Generator(a.model, threads=cores)
     vqvae = _moddm.VqVae(a.model)
     model = twin.load(a.model)
     c = model.config
@@ -328,19 +330,21 @@ def main():
     ids = generator.encode_prompt(PROMPT)
     table = Table()
     work = {
-        "denoiser": lambda: bench_denoiser(table, model, generator, a.build, a.model, a.threads),
+        "denoiser": lambda: bench_denoiser(table, model, generator, a.build, a.model, cores),
         "generation": lambda: bench_generation(table, model, schedule, generator, vqvae, a.runs, a.counts),
         "decode": lambda: bench_decode(table, generator, vqvae, a.runs),
         "processes": lambda: bench_processes(table, moddm, a.model, ids, a.runs),
         "keying": lambda: bench_keying(table),
-        "training": lambda: bench_training(table, moddm, a.model, a.data, generator, a.train_iterations, a.threads),
+        "training": lambda: bench_training(table, moddm, a.model, a.data, generator, a.train_iterations, a.train_threads),
     }
     for section in a.sections:
         try:  # one section failing (a CLI mid-change, no Blender) leaves the rest of the table
+            twin.configure_generation_threads(cores)  # training's thread setting ends with its section
             work[section]()
         except (RuntimeError, subprocess.CalledProcessError, OSError) as e:
             table.failed(section, getattr(e, "stderr", None) or e)
-    print(f"\n{os.cpu_count()} cores, {a.threads} ATen thread(s); medians of {a.runs} runs\n")
+    print(f"\n{os.cpu_count()} cores; generation: 1 ATen thread, {cores} BLAS thread(s); training: "
+          f"--threads {a.train_threads}; medians of {a.runs} runs\n")
     table.print()
     if a.profile:
         profile_twin(model, schedule, ids, c["denoiser"]["steps"], c["sampling"]["guidance"])

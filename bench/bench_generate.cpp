@@ -1,7 +1,7 @@
 // Time to generate an 8-second motion (40 tokens) with a trained model: the denoiser's forward pass alone (one
 // guided step), all T steps and 25-step strided sampling, with guidance (one batched pass of 2 rows per step) and
 // without; then a 30-second prompt of five clauses, sampled in windows that each in-paint after the one before.
-// Usage: bench_generate [MODEL_DIR (default models/default)] [--threads N]
+// Usage: bench_generate [MODEL_DIR (default models/default)] [--threads N (cores, as moddm generate; default all)]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -13,14 +13,14 @@
 
 int main(int argc, char** argv) {
   std::string dir = "models/default";
-  int threads = 1;
+  int threads = 0;
   for (int i = 1; i < argc; ++i) {
     std::string a = argv[i];
     if (a == "--threads" && i + 1 < argc) threads = std::stoi(argv[++i]);
     else dir = a;
   }
   try {
-    moddm::configure_torch_threads(threads);
+    threads = moddm::configure_generation_threads(threads);
     auto generator = moddm::MotionGenerator::load(dir);
     const int64_t T = generator->schedule().steps();
     std::printf("model %s: T = %lld, %lld codes, denoiser width %lld x %lld layers; %d thread(s)\n", dir.c_str(),

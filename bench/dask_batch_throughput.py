@@ -23,7 +23,7 @@ def in_process(prompts):
     code = ("import csv, sys, time\n"
             f"sys.path.insert(0, {os.path.join(ROOT, 'addon', 'moddm')!r})\n"
             "import _moddm\n"
-            f"g = _moddm.Generator({MODEL!r})\n"
+            f"g = _moddm.Generator({MODEL!r}, threads=1)\n"
             f"rows = list(csv.DictReader(open({prompts!r})))\n"
             "start = time.perf_counter()\n"
             "for r in rows:\n"

@@ -15,14 +15,26 @@ from torch import nn
 LOG_ZERO = -70.0  # kLogZero of diffusion_schedule.h
 
 
-def configure_threads(threads):
-    """configure_torch_threads of torch_runtime.cpp: ATen threads, and OpenBLAS single-threaded inside several
-    ATen threads (2 BLAS threads beside one)."""
-    torch.set_num_threads(threads)
+def _set_openblas_threads(threads):
     try:
-        ctypes.CDLL("libblas.so.3").openblas_set_num_threads(1 if threads > 1 else 2)
+        ctypes.CDLL("libblas.so.3").openblas_set_num_threads(threads)
     except (OSError, AttributeError):
         pass  # not OpenBLAS: nothing to set
+
+
+def configure_threads(threads):
+    """configure_torch_threads of torch_runtime.cpp (training): ATen threads, and OpenBLAS single-threaded inside
+    several ATen threads (2 BLAS threads beside one)."""
+    torch.set_num_threads(threads)
+    _set_openblas_threads(1 if threads > 1 else 2)
+
+
+def configure_generation_threads(cores):
+    """configure_generation_threads of torch_runtime.cpp: one ATen thread, `cores` BLAS threads (0: every core)."""
+    cores = cores if cores > 0 else (os.cpu_count() or 1)
+    torch.set_num_threads(1)
+    _set_openblas_threads(cores)
+    return cores
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -358,9 +370,9 @@ def main():
     p.add_argument("--truncation", type=float, default=None, help="default: the model's")
     p.add_argument("--count", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=0, help="cores, as `moddm generate --threads` (default all)")
     a = p.parse_args()
-    configure_threads(a.threads)
+    configure_generation_threads(a.threads)
     model = load(a.model)
     c = model.config
     schedule = Schedule(c["denoiser"]["num_codes"], c["denoiser"]["steps"])

@@ -52,7 +52,9 @@ class ModelPlugin(WorkerPlugin):
             sys.path.insert(0, self.addon_package)
         import _moddm
         self.lock = threading.Lock()  # one Generator is not for concurrent use (a worker may run several threads)
-        self.generator = _moddm.Generator(self.model_dir)
+        # A worker's share of the cores: what its cluster gave it in OMP_NUM_THREADS (--threads), one otherwise.
+        threads = os.environ.get("OMP_NUM_THREADS", "1")
+        self.generator = _moddm.Generator(self.model_dir, threads=int(threads) if threads.isdigit() else 1)
 
 
 def plugin_name(model_dir):

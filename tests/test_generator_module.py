@@ -182,3 +182,18 @@ def test_timeline_of_clauses_continuation_and_inbetweening(moddm_native, model_d
     between = g.generate("a person walks", seconds=2.0, before=clip[:42], after=clip[40:], steps=4)
     assert g.last_plan["before_frames"] == 40 and g.last_plan["after_frames"] == 40
     assert between.shape == (1, 120, 263) and g.last_plan["new_frames"] == (40, 80)
+
+
+def test_thread_settings_change_speed_not_results(moddm_native):
+    """Generation's cores are a process setting made when a Generator is built; the shipped model's tokens are the
+    same whichever split of the cores runs them (BLAS threads divide a matrix product's rows and columns, not its
+    sums)."""
+    shipped = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "models", "default")
+    tokens = []
+    for threads in (1, 2, 0):
+        g = moddm_native.Generator(shipped, threads=threads)
+        g.generate("a person walks forward then waves", seconds=4.0, steps=10, seed=5, count=2)
+        tokens.append(np.asarray(g.last_tokens))
+    assert all(np.array_equal(tokens[0], t) for t in tokens[1:])
+    with pytest.raises(ValueError, match="threads is how many cores"):
+        moddm_native.Generator(shipped, threads=-1)

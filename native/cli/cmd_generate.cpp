@@ -83,7 +83,9 @@ int run(const std::vector<std::string>& all_args) {
   if (cleanup != "on" && cleanup != "off")
     throw std::invalid_argument("--foot-cleanup takes on or off, got " + cleanup);
   const std::string model_dir = args.get("model", moddm::default_model_dir());
-  moddm::configure_torch_threads(std::max(1, args.get_int("threads", 1)));
+  const int threads = args.get_int("threads", 0);
+  if (threads < 0) throw std::invalid_argument("--threads takes how many cores to use (0, the default: all of them)");
+  moddm::configure_generation_threads(threads);
   auto generator = moddm::MotionGenerator::load(model_dir);
 
   moddm::GenerationRequest req;
@@ -203,7 +205,7 @@ int run(const std::vector<std::string>& all_args) {
 moddm::cli::RegisterCommand reg("generate",
                                 "text to motion: \"PROMPT\" --out FILE.bvh|.npy|.json [--seconds 6] [--seed 0] [--count N] "
                                 "[--steps N] [--guidance s (1 = none; default: the model's)] [--truncation r] "
-                                "[--model DIR]; a prompt chaining clauses (then, and then, after that, afterwards, "
+                                "[--model DIR] [--threads N (cores to use; default all)]; a prompt chaining clauses (then, and then, after that, afterwards, "
                                 "before, ;) is generated clause by clause, or give [--segments \"caption: s; caption: "
                                 "s\"]; [--continue clip.npy|.bvh] continues a motion, [--between a b] fills the "
                                 "--seconds between two; [--context s] given motion each window sees (default 0.4); "

@@ -3,7 +3,9 @@
 #include <dlfcn.h>
 #include <torch/torch.h>
 
+#include <algorithm>
 #include <mutex>
+#include <thread>
 
 namespace moddm {
 namespace {
@@ -34,6 +36,13 @@ void configure_torch_threads(int threads) {
     torch::set_num_threads(threads);
     configure_openblas_threads(threads > 1 ? 1 : 2);
   }
+}
+
+int configure_generation_threads(int cores) {
+  if (cores <= 0) cores = std::max(1u, std::thread::hardware_concurrency());
+  configure_torch_threads(1);
+  configure_openblas_threads(cores);
+  return cores;
 }
 
 }  // namespace moddm

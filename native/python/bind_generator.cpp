@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "models/motion_generator.h"
+#include "models/torch_runtime.h"
 #include "motion/feature_codec.h"
 #include "python/module.h"
 
@@ -133,11 +134,15 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
   py::register_exception<moddm::Cancelled>(m, "Cancelled", PyExc_RuntimeError);
   py::class_<PyGenerator>(m, "Generator",
                           "Text-to-motion with a trained model directory (vqvae.json + diffusion.json)")
-      .def(py::init([](const std::string& dir) {
+      .def(py::init([](const std::string& dir, int threads) {
+             if (threads < 0) throw py::value_error("threads is how many cores generation uses (0: all of them)");
              py::gil_scoped_release release;
+             moddm::configure_generation_threads(threads);
              return PyGenerator{moddm::MotionGenerator::load(dir), {}, {}, {}};
            }),
-           py::arg("model_dir"))
+           py::arg("model_dir"), py::kw_only(), py::arg("threads") = 0,
+           "threads: cores generation uses, a setting of the whole process (0: every core). LibTorch keeps one "
+           "thread and BLAS gets the cores: more LibTorch threads beside BLAS's spin on the same cores.")
       .def("generate", &generate, py::arg("prompt") = "", py::kw_only(), py::arg("seconds") = 6.0,
            py::arg("segments") = py::none(), py::arg("before") = py::none(), py::arg("after") = py::none(),
            py::arg("seed") = 0, py::arg("count") = 1, py::arg("steps") = py::none(), py::arg("guidance") = py::none(),
