@@ -40,11 +40,6 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
       list(APPEND options -dict=${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
     endif()
-    if(target MATCHES "_dir$")
-      # LibTorch's unpickler sizes a string by the length the archive claims (up to 4 GiB) before reading it; the read
-      # then fails and load_tensors reports the file as corrupt. The limit lets such inputs reach that error.
-      set(rss_limit_mb 8192)
-    endif()
     # New inputs go to the build tree's corpus; the seeds in the source tree stay as committed.
     add_test(NAME fuzz_${target}
       COMMAND ${CMAKE_BINARY_DIR}/fuzz/fuzz_${target} ${fuzz_length} -timeout=20
@@ -82,12 +77,14 @@ fuzz_target(npy ${native}/motion/npy.cpp)
 fuzz_target(tokens ${native}/motion/token_file.cpp)
 fuzz_target(dataset_files ${native}/dataset/dataset_files.cpp)
 fuzz_target(source_tables ${native}/dataset/source_tables.cpp)
-fuzz_target(model_dir ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp)
+fuzz_target(model_dir ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp
+            ${native}/models/weight_archive.cpp)
 target_link_libraries(fuzz_model_dir PRIVATE ${TORCH_LIBRARIES})
 file(GLOB text_sources ${native}/text/*.cpp)
 fuzz_target(diffusion_dir ${native}/models/motion_generator.cpp ${native}/models/text_encoder.cpp
             ${native}/models/denoiser.cpp ${native}/models/diffusion_sampler.cpp ${native}/models/diffusion_schedule.cpp
             ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp
+            ${native}/models/weight_archive.cpp
             ${native}/motion/ground_placement.cpp ${native}/motion/skeleton.cpp ${native}/motion/progress.cpp
             ${text_sources})
 target_compile_definitions(fuzz_diffusion_dir PRIVATE MODDM_DATA_DIR="${native}/data"

@@ -6,6 +6,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "models/weight_archive.h"
+
 namespace fs = std::filesystem;
 
 namespace moddm::model_file {
@@ -103,6 +105,7 @@ TensorMap load_tensors(const std::string& path) {
     throw std::runtime_error("missing weight file " + path + "; copy it beside its manifest, as the training run wrote them");
   TensorMap out;
   try {
+    check_weight_archive_file(path, kMaxNetworkValues * int64_t(sizeof(float)));
     torch::serialize::InputArchive archive;
     archive.load_from(path);
     for (const std::string& key : archive.keys()) {

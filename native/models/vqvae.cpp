@@ -3,6 +3,7 @@
 #include <cmath>
 #include <filesystem>
 #include <stdexcept>
+#include <type_traits>
 
 #include "models/model_file.h"
 
@@ -18,6 +19,11 @@ torch::nn::Conv1d conv(int64_t in, int64_t out, int64_t k, int64_t stride = 1, i
 template <typename T>
 T field(const nlohmann::json& j, const char* name, T fallback) {
   if (!j.contains(name)) return fallback;
+  // nlohmann converts a float to an integer with a plain cast, undefined beyond the integer's range (2e73 found
+  // by fuzz_model_dir): integer fields take integers only.
+  if constexpr (std::is_integral_v<T>)
+    if (!j.at(name).is_number_integer())
+      throw std::runtime_error(std::string("VQ config field \"") + name + "\" must be a whole number");
   try {
     return j.at(name).get<T>();
   } catch (const nlohmann::json::exception&) {

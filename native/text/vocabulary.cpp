@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <limits>
 #include <map>
 #include <stdexcept>
 
@@ -237,6 +238,9 @@ Vocabulary Vocabulary::from_json(const nlohmann::json& j) {
     if (!words[i].is_string() || words[i].get<std::string>() != specials[i])
       fail(std::string("word ") + std::to_string(i) + " must be " + specials[i]);
   Vocabulary v;
+  if (j.contains("min_count") && !(j["min_count"].is_number_integer() && j["min_count"].get<int64_t>() >= 1 &&
+                                   j["min_count"].get<int64_t>() <= std::numeric_limits<int>::max()))
+    fail("\"min_count\" is not a count of at least 1");
   v.min_count_ = j.value("min_count", 1);
   for (size_t i = 4; i < words.size(); ++i) {
     if (!words[i].is_string() || words[i].get<std::string>().empty()) fail("word " + std::to_string(i) + " is not a non-empty string");

@@ -341,6 +341,12 @@ TEST(VqConfig, RoundTripsAndRejectsBadValues) {
   EXPECT_EQ(VqConfig::from_json(j).global_joint_loss_weight, 0.0) << "older files were trained without the term";
   j["codebook_size"] = 1;
   EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("codebook_size"), std::string::npos);
+  // fuzz_model_dir's regression seed regression_float_for_an_integer: a literal too long for an integer is read
+  // as a float, whose conversion to int64 is undefined.
+  j["codebook_size"] = 2.1e73;
+  EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("\"codebook_size\" must be a whole number"), std::string::npos);
+  j["codebook_size"] = 512.0;
+  EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("must be a whole number"), std::string::npos);
   j.erase("width");
   EXPECT_NE(error_of([&] { VqConfig::from_json(j); }).find("width"), std::string::npos);
 }

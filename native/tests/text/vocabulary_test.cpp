@@ -82,6 +82,12 @@ TEST(Vocabulary, RejectsMalformedJson) {
   bad = j;
   bad["version"] = 99;
   EXPECT_THROW(Vocabulary::from_json(bad), std::runtime_error);
+  // A float far beyond any integer (undefined to convert) or a count below 1.
+  for (const nlohmann::json& min_count : {nlohmann::json(2.1e73), nlohmann::json(0), nlohmann::json("2")}) {
+    bad = j;
+    bad["min_count"] = min_count;
+    EXPECT_THROW(Vocabulary::from_json(bad), std::runtime_error) << min_count;
+  }
   EXPECT_THROW(Vocabulary::from_json(nlohmann::json::array()), std::runtime_error);
 }
 

@@ -1,0 +1,181 @@
+#include "models/weight_archive.h"
+
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <stdexcept>
+
+namespace moddm {
+namespace {
+
+[[noreturn]] void fail(const std::string& what) { throw std::runtime_error(what); }
+
+// Little-endian unsigned field of `n` bytes at `at`, which must lie inside `bytes`.
+uint64_t field(const std::string& bytes, uint64_t at, int n) {
+  if (at > bytes.size() || bytes.size() - at < uint64_t(n)) fail("the zip directory points past the end of the file");
+  uint64_t v = 0;
+  for (int i = n - 1; i >= 0; --i) v = (v << 8) | static_cast<unsigned char>(bytes[at + i]);
+  return v;
+}
+
+// The opcodes of pickle protocols 0 to 5 by what follows them.
+enum class Argument { none, fixed1, fixed2, fixed4, fixed8, length1, length4, length8, line, two_lines, unknown };
+
+Argument argument_of(unsigned char op) {
+  switch (op) {
+    case '(': case '.': case '0': case '1': case '2': case 'N': case 0x88: case 0x89: case '}': case ']': case ')':
+    case 't': case 0x85: case 0x86: case 0x87: case 'a': case 'e': case 's': case 'u': case 'd': case 'l': case 'R':
+    case 'b': case 0x81: case 'Q': case 0x8f: case 0x90: case 0x91: case 0x92: case 0x93: case 0x94: case 'o':
+    case 0x97: case 0x98:
+      return Argument::none;
+    case 'K': case 'q': case 'h': case 0x80: case 0x82:
+      return Argument::fixed1;
+    case 'M': case 0x83:
+      return Argument::fixed2;
+    case 'J': case 'r': case 'j': case 0x84:
+      return Argument::fixed4;
+    case 'G': case 0x95:
+      return Argument::fixed8;
+    case 'U': case 'C': case 0x8c: case 0x8a:
+      return Argument::length1;
+    case 'T': case 'B': case 'X': case 0x8b:
+      return Argument::length4;
+    case 0x8d: case 0x8e: case 0x96:
+      return Argument::length8;
+    case 'I': case 'L': case 'F': case 'S': case 'V': case 'p': case 'g': case 'P':
+      return Argument::line;
+    case 'c': case 'i':
+      return Argument::two_lines;
+    default:
+      return Argument::unknown;
+  }
+}
+
+void check_pickle(const std::string& bytes, uint64_t begin, uint64_t size, const std::string& name) {
+  const uint64_t end = begin + size;
+  uint64_t at = begin;
+  while (at < end) {
+    const unsigned char op = static_cast<unsigned char>(bytes[at]);
+    const uint64_t offset = at - begin;
+    ++at;
+    if (op == '.') return;  // STOP
+    auto need = [&](uint64_t n) {
+      if (end - at < n) fail("pickle " + name + " ends inside the opcode at byte " + std::to_string(offset));
+    };
+    auto skip_line = [&] {
+      const size_t newline = bytes.find('\n', at);
+      if (newline == std::string::npos || newline >= end)
+        fail("pickle " + name + " ends inside the opcode at byte " + std::to_string(offset));
+      at = newline + 1;
+    };
+    uint64_t length = 0;
+    switch (argument_of(op)) {
+      case Argument::none: break;
+      case Argument::fixed1: need(1); at += 1; break;
+      case Argument::fixed2: need(2); at += 2; break;
+      case Argument::fixed4: need(4); at += 4; break;
+      case Argument::fixed8: need(8); at += 8; break;
+      case Argument::length1: need(1); length = field(bytes, at, 1); at += 1; break;
+      case Argument::length4: need(4); length = field(bytes, at, 4); at += 4; break;
+      case Argument::length8: need(8); length = field(bytes, at, 8); at += 8; break;
+      case Argument::line: skip_line(); break;
+      case Argument::two_lines: skip_line(); skip_line(); break;
+      case Argument::unknown:
+        fail("pickle " + name + " holds an unknown opcode (" + std::to_string(op) + ") at byte " +
+             std::to_string(offset));
+    }
+    if (length > end - at)
+      fail("pickle " + name + " claims " + std::to_string(length) + " bytes at byte " + std::to_string(offset) +
+           " with " + std::to_string(end - at) + " left");
+    at += length;
+  }
+  fail("pickle " + name + " ends before its STOP opcode");
+}
+
+bool is_pickle(const std::string& name) {
+  const auto ends_with = [&](const std::string& tail) {
+    return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
+  };
+  return ends_with(".pkl") || ends_with("_pkl");
+}
+
+}  // namespace
+
+void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
+  constexpr uint64_t kEndRecord = 22, kLargestComment = 65535;
+  const uint64_t n = bytes.size();
+  if (n < kEndRecord) fail("too short to be a zip archive");
+  uint64_t end_record = std::string::npos;
+  for (uint64_t at = n - kEndRecord + 1; at-- > (n > kEndRecord + kLargestComment ? n - kEndRecord - kLargestComment : 0);)
+    if (field(bytes, at, 4) == 0x06054b50) {
+      end_record = at;
+      break;
+    }
+  if (end_record == std::string::npos) fail("no zip directory at the end of the file");
+  uint64_t entries = field(bytes, end_record + 10, 2);
+  uint64_t directory = field(bytes, end_record + 16, 4);
+  if (entries == 0xffff || directory == 0xffffffff) {
+    // Zip64: the locator just before the end record points at the 64-bit end record.
+    if (end_record < 20 || field(bytes, end_record - 20, 4) != 0x07064b50) fail("a zip64 directory without its locator");
+    const uint64_t zip64_end = field(bytes, end_record - 20 + 8, 8);
+    if (field(bytes, zip64_end, 4) != 0x06064b50) fail("the zip64 locator points at no zip64 directory");
+    entries = field(bytes, zip64_end + 32, 8);
+    directory = field(bytes, zip64_end + 48, 8);
+  }
+  const uint64_t limit = static_cast<uint64_t>(max_record_bytes);
+  uint64_t at = directory;
+  for (uint64_t e = 0; e < entries; ++e) {
+    if (field(bytes, at, 4) != 0x02014b50) fail("a damaged zip directory entry");
+    const uint64_t method = field(bytes, at + 10, 2);
+    uint64_t compressed = field(bytes, at + 20, 4), size = field(bytes, at + 24, 4);
+    const uint64_t name_length = field(bytes, at + 28, 2), extra_length = field(bytes, at + 30, 2),
+                   comment_length = field(bytes, at + 32, 2);
+    uint64_t local = field(bytes, at + 42, 4);
+    if (at + 46 + name_length + extra_length + comment_length > n) fail("a zip directory entry runs past the file's end");
+    const std::string name = bytes.substr(at + 46, name_length);
+    // Zip64 sizes and offset follow in an extra field (id 1), in this order, for each field marked 0xffffffff.
+    for (uint64_t x = at + 46 + name_length; x + 4 <= at + 46 + name_length + extra_length;) {
+      const uint64_t id = field(bytes, x, 2), length = field(bytes, x + 2, 2);
+      uint64_t value = x + 4;
+      if (id == 1) {
+        for (uint64_t* v : {&size, &compressed, &local})
+          if (*v == 0xffffffff) {
+            if (value + 8 > x + 4 + length) fail("record " + name + " has a damaged zip64 field");
+            *v = field(bytes, value, 8);
+            value += 8;
+          }
+      }
+      x += 4 + length;
+    }
+    if (method != 0 && method != 8)
+      fail("record " + name + " uses zip compression method " + std::to_string(method) + " (only stored and deflate)");
+    if (size > limit)
+      fail("record " + name + " claims " + std::to_string(size) + " bytes, more than a model's weights may hold (" +
+           std::to_string(limit) + ")");
+    if (method == 0 && compressed != size) fail("stored record " + name + " has two different sizes");
+    if (field(bytes, local, 4) != 0x04034b50) fail("record " + name + " has no local zip header");
+    const uint64_t data = local + 30 + field(bytes, local + 26, 2) + field(bytes, local + 28, 2);
+    if (data > n || compressed > n - data)
+      fail("record " + name + " runs past the end of the file (truncated)");
+    if (is_pickle(name)) {
+      if (method != 0) fail("pickle " + name + " is compressed; weight archives store their pickles as they are");
+      check_pickle(bytes, data, size, name);
+    }
+    at += 46 + name_length + extra_length + comment_length;
+  }
+}
+
+void check_weight_archive_file(const std::string& path, int64_t max_record_bytes) {
+  std::error_code error;
+  const auto size = std::filesystem::file_size(path, error);
+  if (error) fail("cannot read its size (" + error.message() + ")");
+  // The zip's own records (names, headers, the TorchScript code) are a small share of the file.
+  if (size > uint64_t(max_record_bytes) + (uint64_t(64) << 20))
+    fail(std::to_string(size) + " bytes, more than a model's weights may hold");
+  std::ifstream in(path, std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  if (!in.good() && !in.eof()) fail("cannot read it");
+  check_weight_archive(bytes, max_record_bytes);
+}
+
+}  // namespace moddm

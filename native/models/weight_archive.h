@@ -1,0 +1,19 @@
+// A structural check of a weight archive (LibTorch's zip of pickles and tensor records) before LibTorch reads it.
+// LibTorch trusts the sizes inside: a record's size in the zip directory, and each string length in a pickle, are
+// allocated before the bytes behind them are read, so a damaged file can claim 4 GiB and get it. This check reads
+// only the zip directory and the pickles' opcodes, and refuses any size that the file cannot hold.
+#pragma once
+#include <cstdint>
+#include <string>
+
+namespace moddm {
+
+// Throws std::runtime_error saying what is wrong when `bytes` is not a zip whose records each fit in the file and
+// in `max_record_bytes`, or when a pickle record (*.pkl) holds an unknown opcode, runs past its end or claims a
+// string or byte array longer than what is left of it.
+void check_weight_archive(const std::string& bytes, int64_t max_record_bytes);
+
+// Reads the file and checks it as above (the file is at most `max_record_bytes` plus the zip's overhead).
+void check_weight_archive_file(const std::string& path, int64_t max_record_bytes);
+
+}  // namespace moddm

@@ -1,0 +1,109 @@
+// The structural check that runs before LibTorch reads a weight archive: the shipped archives pass, and sizes a
+// damaged file claims (a pickle string of 4 GiB, a record larger than the limit or than the file) are refused
+// with what is wrong, before anything is allocated for them.
+#include <gtest/gtest.h>
+#include <torch/torch.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <iterator>
+
+#include "models/model_file.h"
+#include "models/weight_archive.h"
+
+namespace fs = std::filesystem;
+using namespace moddm;
+
+namespace {
+
+std::string read_file(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+std::string error_of(const std::string& bytes, int64_t limit = int64_t(1) << 30) {
+  try {
+    check_weight_archive(bytes, limit);
+  } catch (const std::runtime_error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+class WeightArchive : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    path_ = fs::temp_directory_path() / ("moddm_test_archive_" + std::to_string(::getpid()) + ".pt");
+    model_file::TensorMap tensors{{"weight", torch::arange(12, torch::kFloat32).view({3, 4})},
+                                  {"bias", torch::ones({4})}};
+    model_file::save_tensors(path_.string(), tensors);
+    bytes_ = read_file(path_);
+  }
+  void TearDown() override { fs::remove(path_); }
+
+  // Offset of the first BINUNICODE ('X', 4-byte length) inside the stored data.pkl record.
+  size_t first_unicode_length() const {
+    const size_t pickle = bytes_.find("data.pkl");
+    const size_t name = bytes_.find("weight", pickle);  // the first key, a BINUNICODE's text
+    EXPECT_NE(name, std::string::npos);
+    EXPECT_EQ(bytes_[name - 5], 'X');
+    return name - 4;
+  }
+
+  fs::path path_;
+  std::string bytes_;
+};
+
+}  // namespace
+
+TEST_F(WeightArchive, ShippedAndFreshlySavedArchivesPass) {
+  EXPECT_EQ(error_of(bytes_), "");
+  for (const char* file : {"models/default/vqvae.pt", "models/default/diffusion.pt", "models/tokenizer/vqvae.pt"}) {
+    const fs::path shipped = fs::path(MODDM_SOURCE_DIR) / file;
+    ASSERT_TRUE(fs::exists(shipped)) << shipped;
+    EXPECT_NO_THROW(check_weight_archive_file(shipped.string(), model_file::kMaxNetworkValues * 4)) << shipped;
+  }
+}
+
+TEST_F(WeightArchive, APickleStringLongerThanItsRecordIsRefusedBeforeLibTorchReservesIt) {
+  std::string forged = bytes_;
+  const size_t at = first_unicode_length();
+  for (int i = 0; i < 4; ++i) forged[at + i] = char(0xff);  // 4 GiB - 1
+  const std::string error = error_of(forged);
+  EXPECT_NE(error.find("pickle"), std::string::npos) << error;
+  EXPECT_NE(error.find("claims 4294967295 bytes"), std::string::npos) << error;
+  // Through the loader, as a model directory reads it: the file named, what to do said.
+  std::ofstream(path_, std::ios::binary) << forged;
+  try {
+    model_file::load_tensors(path_.string());
+    FAIL() << "a forged archive loaded";
+  } catch (const std::runtime_error& e) {
+    const std::string message = e.what();
+    EXPECT_NE(message.find(path_.string() + " is truncated or corrupt (pickle"), std::string::npos) << message;
+    EXPECT_NE(message.find("copy the model again"), std::string::npos) << message;
+  }
+}
+
+TEST_F(WeightArchive, AnUnknownPickleOpcodeIsRefused) {
+  std::string forged = bytes_;
+  forged[first_unicode_length() - 1] = char(0xfe);  // in place of 'X'
+  EXPECT_NE(error_of(forged).find("unknown opcode (254)"), std::string::npos) << error_of(forged);
+}
+
+TEST_F(WeightArchive, RecordSizesOverTheLimitOrPastTheFileAreRefused) {
+  // The limit: the 48-byte weight record is fine at 48 and refused at 47.
+  EXPECT_EQ(error_of(bytes_, 4096), "");
+  EXPECT_NE(error_of(bytes_, 47).find("more than a model's weights may hold (47)"), std::string::npos)
+      << error_of(bytes_, 47);
+  // Cut before the zip directory: no directory at the end.
+  EXPECT_NE(error_of(bytes_.substr(0, bytes_.size() / 2)).find("no zip directory"), std::string::npos);
+  EXPECT_NE(error_of("PK").find("too short"), std::string::npos);
+  // A directory entry whose record runs past the end: drop bytes from the middle of the first record's data, so
+  // the directory stays intact but every offset after the cut is off.
+  const size_t data = bytes_.find("data/0");
+  ASSERT_NE(data, std::string::npos);
+  std::string shifted = bytes_;
+  shifted.erase(data + 40, 16);
+  EXPECT_NE(error_of(shifted), "");
+}
