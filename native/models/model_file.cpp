@@ -1,8 +1,10 @@
 #include "models/model_file.h"
 
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 
@@ -207,7 +209,11 @@ torch::Tensor tensor_from_json(const nlohmann::json& j, int64_t expected_size, c
   std::vector<float> v;
   for (const auto& x : j) {
     if (!x.is_number()) throw std::runtime_error(what + " holds a non-number");
-    v.push_back(x.get<float>());
+    // A double beyond float's range converts with undefined behaviour, so it is refused rather than cast.
+    const double d = x.get<double>();
+    if (!(std::abs(d) <= std::numeric_limits<float>::max()))
+      throw std::runtime_error(what + " holds " + std::to_string(d) + ", outside the range of float32");
+    v.push_back(static_cast<float>(d));
   }
   return torch::tensor(v, torch::kFloat32);
 }

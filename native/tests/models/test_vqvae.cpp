@@ -417,6 +417,10 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
   j["weights"] = 7;  // escaped the loader as a JSON type_error
   write_manifest(j);
   EXPECT_NE(load_error().find("\"weights\" must be the name of a file beside it"), std::string::npos) << load_error();
+  j = good;
+  j["normalisation"]["mean"][0] = 1e300;  // beyond float: converting it would be undefined
+  write_manifest(j);
+  EXPECT_NE(load_error().find("outside the range of float32"), std::string::npos) << load_error();
   std::ofstream(manifest) << "{ not json";
   EXPECT_NE(load_error().find("not valid JSON"), std::string::npos) << load_error();
   write_manifest(good);
