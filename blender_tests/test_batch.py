@@ -38,6 +38,20 @@ def test_three_prompts_one_invalid():
         assert f"Frames: {round(seconds * 20)}\n" in text and "Frame Time: 0.050000" in text, name
 
 
+def test_empty_prompt_is_unconditional_with_a_warning():
+    """One policy with the CLI and the panel: an empty prompt generates unconditionally and says so."""
+    folder = tempfile.mkdtemp(prefix="moddm_batch_empty_")
+    prompts = os.path.join(folder, "prompts.csv")
+    with open(prompts, "w") as f:
+        f.write("prompt,seconds,seed\n,2.4,4\n")
+    out = os.path.join(folder, "out")
+    result = run_batch("--prompts", prompts, "--out", out, "--format", "bvh", "--steps", "10", "--model", MODEL_DIR)
+    assert result.returncode == 0, (result.returncode, result.stdout[-2000:], result.stderr[-2000:])
+    [name] = os.listdir(out)
+    assert name == "001_motion.bvh", name  # prompt_file.file_name for a prompt without words
+    assert "the prompt is empty, so the motion is unconditional" in result.stdout, result.stdout[-2000:]
+
+
 def test_missing_prompt_file():
     result = run_batch("--prompts", "/nonexistent/prompts.txt", "--out", tempfile.mkdtemp())
     assert result.returncode != 0 and "no prompt file" in result.stderr + result.stdout, result.stderr
@@ -56,7 +70,9 @@ suite.run(test_missing_prompt_file)
 suite.run(test_no_model)
 if have_generator():
     suite.run(test_three_prompts_one_invalid)
+    suite.run(test_empty_prompt_is_unconditional_with_a_warning)
 else:
+    suite.skip(test_empty_prompt_is_unconditional_with_a_warning, "needs the trained model and the _moddm module")
     suite.skip(test_three_prompts_one_invalid,
                f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")
 suite.finish()

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs what is missing, builds from scratch if needed, and runs every test suite
-# (GoogleTest, pytest, headless Blender, libFuzzer targets replaying their seeds) through ctest. A suite that skipped (ctest's
+# (GoogleTest, pytest, headless Blender, a minute of each libFuzzer target) through ctest. A suite that skipped (ctest's
 # "did not run": no model, fixture, build or tool) fails the run unless MODDM_ALLOW_SKIPS=1.
 set -euo pipefail
 cd "$(dirname "$0")/.."

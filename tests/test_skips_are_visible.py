@@ -1,0 +1,65 @@
+"""A suite that skipped a test must not pass as a suite that ran everything: pytest (through tests/conftest.py)
+and the Blender harness (blender_tests/harness.py) exit 77, which ctest's SKIP_RETURN_CODE lists under "did not
+run" and scripts/test.sh then fails on."""
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SKIPPED = 77
+
+
+def _pytest_exit(tmp_path, body):
+    shutil.copy(os.path.join(ROOT, "tests", "conftest.py"), tmp_path / "conftest.py")
+    (tmp_path / "test_case.py").write_text(textwrap.dedent(body))
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(tmp_path)],
+                          capture_output=True, text=True, cwd=tmp_path).returncode
+
+
+def test_pytest_run_with_a_skip_exits_77(tmp_path):
+    assert _pytest_exit(tmp_path, """
+        import pytest
+        def test_runs():
+            pass
+        def test_skips():
+            pytest.skip("no fixture")
+        """) == SKIPPED
+
+
+def test_pytest_run_without_skips_passes_and_a_failure_still_fails(tmp_path):
+    assert _pytest_exit(tmp_path, "def test_runs():\n    pass\n") == 0
+    assert _pytest_exit(tmp_path, """
+        import pytest
+        def test_fails():
+            assert False
+        def test_skips():
+            pytest.skip("no fixture")
+        """) == 1
+
+
+def test_blender_harness_with_a_skip_exits_77(tmp_path):
+    blender = shutil.which("blender")
+    if not blender:
+        pytest.skip("no blender on PATH")
+    script = tmp_path / "suite.py"
+    script.write_text(textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {os.path.join(ROOT, 'blender_tests')!r})
+        import harness
+        def test_runs():
+            pass
+        def test_needs_a_model():
+            pass
+        suite = harness.Suite("skips")
+        suite.run(test_runs)
+        suite.skip(test_needs_a_model, "no trained model")
+        suite.finish()
+        """))
+    result = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(script)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == SKIPPED, result.stdout[-2000:] + result.stderr[-2000:]
+    assert "skips: 1 passed, 0 failed, 1 skipped" in result.stdout
