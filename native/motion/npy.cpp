@@ -59,9 +59,14 @@ void write_raw(const std::string& path, const std::vector<int64_t>& shape, const
   if (!out) fail(path, "write failed (disk full?)");
 }
 
+// A shape with a zero dimension holds nothing, however large its other dimensions (fuzz_npy: (1, 1e17, 2e10, 0)
+// overflowed the plain product).
 int64_t element_count(const std::vector<int64_t>& shape) {
+  if (std::find(shape.begin(), shape.end(), 0) != shape.end()) return 0;
   int64_t n = 1;
-  for (int64_t d : shape) n *= d;
+  for (int64_t d : shape)
+    if (d < 0 || __builtin_mul_overflow(n, d, &n))
+      throw std::invalid_argument("an array shape whose element count does not fit in 64 bits");
   return n;
 }
 

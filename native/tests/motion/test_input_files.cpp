@@ -27,6 +27,11 @@ TEST(NpyFile, ForgedShapeIsTruncatedDataNotOverflow) {
   const std::string empty = scratch("empty.npy").string();
   write_npy(empty, NpyArray{{0, 263}, {}});
   EXPECT_EQ(read_npy(empty).shape, (std::vector<int64_t>{0, 263})) << "a zero dimension is an empty array, not an error";
+  // fuzz_npy in the suite's one-minute run: a zero dimension beside dimensions whose product overflows int64.
+  const NpyArray nothing = read_npy((kSeeds / "npy" / "regression_zero_dimension_beside_huge_ones.npy").string());
+  EXPECT_EQ(nothing.size(), 0);
+  EXPECT_TRUE(nothing.data.empty());
+  EXPECT_THROW((NpyArray{{int64_t(1) << 40, int64_t(1) << 40}, {}}.size()), std::invalid_argument);
 }
 
 TEST(TokenFile, ReadsBothFormatsAndNamesTheFileOnErrors) {
