@@ -9,10 +9,20 @@ cmake_minimum_required(VERSION 3.18)
 
 if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
   set(MODDM_FUZZ_TARGETS bvh asf_amc npy tokens dataset_files source_tables model_dir diffusion_dir)
-  # The test suite fuzzes each target for a minute from its seeds (regression seeds included). A fixed -seed makes
-  # a clean build's run the same sequence of inputs each time, so a finding can be replayed; 0 only replays the
-  # seeds (docs/TESTING.md).
-  set(MODDM_FUZZ_SECONDS 60 CACHE STRING "seconds each libFuzzer target fuzzes in the test suite (0: replay the seeds)")
+  # The test suite runs each target for a fixed number of inputs from its seeds (regression seeds included), from
+  # -seed=1 and an emptied corpus: about a minute each on the project's 2-core machine, and the same inputs on
+  # every machine, so the suite's result does not depend on how fast the machine is. MODDM_FUZZ_SECONDS > 0 fuzzes
+  # for that long instead, keeping what it finds in build/fuzz/corpus; 0 only replays the seeds (docs/TESTING.md).
+  set(MODDM_FUZZ_SECONDS "" CACHE STRING
+      "empty: the suite's fixed input counts; N > 0: fuzz each target N seconds; 0: replay the seeds")
+  set(fuzz_runs_bvh 1000000)
+  set(fuzz_runs_asf_amc 350000)
+  set(fuzz_runs_npy 150000)
+  set(fuzz_runs_tokens 150000)
+  set(fuzz_runs_dataset_files 60000)
+  set(fuzz_runs_source_tables 45000)
+  set(fuzz_runs_model_dir 90000)
+  set(fuzz_runs_diffusion_dir 5000)
   find_program(MODDM_CLANGXX NAMES clang++ clang++-14)
   if(NOT MODDM_CLANGXX)
     # Shown as skipped, so that scripts/test.sh fails rather than passing without the fuzz runs.
@@ -27,23 +37,32 @@ if(NOT CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
     CMAKE_ARGS -DCMAKE_CXX_COMPILER=${MODDM_CLANGXX} -DCMAKE_BUILD_TYPE=Release -DCMAKE_PREFIX_PATH=${CMAKE_PREFIX_PATH}
     BUILD_ALWAYS ON
     INSTALL_COMMAND "")
-  if(MODDM_FUZZ_SECONDS GREATER 0)
-    set(fuzz_length -max_total_time=${MODDM_FUZZ_SECONDS} -seed=1)
-  else()
-    set(fuzz_length -runs=0)
-  endif()
   foreach(target ${MODDM_FUZZ_TARGETS})
-    set(corpus ${CMAKE_BINARY_DIR}/fuzz/corpus/${target})
-    file(MAKE_DIRECTORY ${corpus})
+    if(MODDM_FUZZ_SECONDS STREQUAL "")
+      set(fuzz_length -runs=${fuzz_runs_${target}} -seed=1)
+      set(corpus ${CMAKE_BINARY_DIR}/fuzz/suite-corpus/${target})
+      set(clear_corpus "rm -rf '${corpus}' && mkdir -p '${corpus}' && ")
+    else()
+      if(MODDM_FUZZ_SECONDS GREATER 0)
+        set(fuzz_length -max_total_time=${MODDM_FUZZ_SECONDS} -seed=1)
+      else()
+        set(fuzz_length -runs=0)
+      endif()
+      set(corpus ${CMAKE_BINARY_DIR}/fuzz/corpus/${target})
+      set(clear_corpus "mkdir -p '${corpus}' && ")
+    endif()
     set(options "")
     set(rss_limit_mb 3072)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
       list(APPEND options -dict=${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}.dict)
     endif()
-    # New inputs go to the build tree's corpus; the seeds in the source tree stay as committed.
+    # New inputs go to the corpus in the build tree; the seeds in the source tree stay as committed.
+    list(JOIN fuzz_length " " fuzz_length_words)
+    list(JOIN options " " option_words)
     add_test(NAME fuzz_${target}
-      COMMAND ${CMAKE_BINARY_DIR}/fuzz/fuzz_${target} ${fuzz_length} -timeout=20
-              -rss_limit_mb=${rss_limit_mb} -malloc_limit_mb=${rss_limit_mb} -print_final_stats=1 ${options} ${corpus} ${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}
+      COMMAND sh -c "${clear_corpus}exec '${CMAKE_BINARY_DIR}/fuzz/fuzz_${target}' ${fuzz_length_words} -timeout=20 \
+-rss_limit_mb=${rss_limit_mb} -malloc_limit_mb=${rss_limit_mb} -print_final_stats=1 ${option_words} '${corpus}' \
+'${CMAKE_CURRENT_SOURCE_DIR}/seeds/${target}'"
       WORKING_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
     # ASan's quarantine of freed memory, not live data, would pass the RSS limit when models of a few hundred MB
     # (widths up to the config's limits) are built and freed input after input. Leaks are checked after each input
