@@ -107,9 +107,9 @@ TensorMap load_tensors(const std::string& path) {
     throw std::runtime_error("missing weight file " + path + "; copy it beside its manifest, as the training run wrote them");
   TensorMap out;
   try {
-    check_weight_archive_file(path, kMaxNetworkValues * int64_t(sizeof(float)));
+    const std::string bytes = read_checked_weight_archive(path, kMaxNetworkValues * int64_t(sizeof(float)));
     torch::serialize::InputArchive archive;
-    archive.load_from(path);
+    archive.load_from(bytes.data(), bytes.size());
     for (const std::string& key : archive.keys()) {
       torch::Tensor t;
       archive.read(key, t);

@@ -165,7 +165,7 @@ void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
   }
 }
 
-void check_weight_archive_file(const std::string& path, int64_t max_record_bytes) {
+std::string read_checked_weight_archive(const std::string& path, int64_t max_record_bytes) {
   std::error_code error;
   const auto size = std::filesystem::file_size(path, error);
   if (error) fail("cannot read its size (" + error.message() + ")");
@@ -176,6 +176,7 @@ void check_weight_archive_file(const std::string& path, int64_t max_record_bytes
   std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (!in.good() && !in.eof()) fail("cannot read it");
   check_weight_archive(bytes, max_record_bytes);
+  return bytes;
 }
 
 }  // namespace moddm

@@ -13,7 +13,8 @@ namespace moddm {
 // string or byte array longer than what is left of it.
 void check_weight_archive(const std::string& bytes, int64_t max_record_bytes);
 
-// Reads the file and checks it as above (the file is at most `max_record_bytes` plus the zip's overhead).
-void check_weight_archive_file(const std::string& path, int64_t max_record_bytes);
+// The file's bytes, checked as above (the file is at most `max_record_bytes` plus the zip's overhead), for LibTorch
+// to read from memory rather than from the file again.
+std::string read_checked_weight_archive(const std::string& path, int64_t max_record_bytes);
 
 }  // namespace moddm

@@ -62,7 +62,8 @@ TEST_F(WeightArchive, ShippedAndFreshlySavedArchivesPass) {
   for (const char* file : {"models/default/vqvae.pt", "models/default/diffusion.pt", "models/tokenizer/vqvae.pt"}) {
     const fs::path shipped = fs::path(MODDM_SOURCE_DIR) / file;
     ASSERT_TRUE(fs::exists(shipped)) << shipped;
-    EXPECT_NO_THROW(check_weight_archive_file(shipped.string(), model_file::kMaxNetworkValues * 4)) << shipped;
+    EXPECT_EQ(read_checked_weight_archive(shipped.string(), model_file::kMaxNetworkValues * 4), read_file(shipped))
+        << shipped;
   }
 }
 
