@@ -92,6 +92,24 @@ GAME = _sides({
     "UpperLeg.{s}": ("{s}_hip", "{s}_knee", "Hips"), "LowerLeg.{s}": ("{s}_knee", "{s}_ankle", "UpperLeg.{s}"),
     "Foot.{s}": ("{s}_ankle", "{s}_foot", "LowerLeg.{s}"), "Toe.{s}": ("{s}_foot", "{s}_toe_tip", "Foot.{s}"),
 }, "L", "R")
+# Unreal Engine 4's SK_Mannequin as it reaches Blender: under the root also the IK bones (ik_foot_root, ik_foot_*,
+# ik_hand_root, ik_hand_gun, ik_hand_*), twist bones on the limbs, the foot's ball as the last bone of the leg.
+UE4_MANNEQUIN = _sides({
+    **{name: bone for name, bone in UNREAL.items()},
+    "ik_foot_root": (None, None, "root"), "ik_foot_{s}": ("{s}_ankle", "{s}_foot", "ik_foot_root"),
+    "ik_hand_root": (None, None, "root"), "ik_hand_gun": ("right_wrist", "right_hand_tip", "ik_hand_root"),
+    "ik_hand_{s}": ("{s}_wrist", "{s}_hand_tip", "ik_hand_gun"),
+    "thigh_twist_01_{s}": ("{s}_thigh_mid", "{s}_knee", "thigh_{s}"),
+    "calf_twist_01_{s}": ("{s}_calf_mid", "{s}_ankle", "calf_{s}"),
+    "upperarm_twist_01_{s}": ("{s}_upperarm_mid", "{s}_elbow", "upperarm_{s}"),
+    "lowerarm_twist_01_{s}": ("{s}_lowerarm_mid", "{s}_wrist", "lowerarm_{s}"),
+}, "l", "r")
+# A game rig whose feet are IK targets under the root bone, not under the shins, with knee pole targets.
+IK_FEET = _sides({
+    "Root": (None, None, None), **{name: bone for name, bone in GAME.items() if not name.startswith("Toe")},
+    "Hips": ("pelvis", "spine1", "Root"), "Foot.{s}": ("{s}_ankle", "{s}_foot", "Root"),
+    "PoleTarget.{s}": ("{s}_pole", "{s}_pole_tip", "Root"),
+}, "L", "R")
 VRM = _sides({
     "Root": (None, None, None), "J_Bip_C_Hips": ("pelvis", "spine1", "Root"),
     "J_Bip_C_Spine": ("spine1", "spine2", "J_Bip_C_Hips"), "J_Bip_C_Chest": ("spine2", "spine3", "J_Bip_C_Spine"),
@@ -107,14 +125,20 @@ VRM = _sides({
 
 
 def build_rig(name, table, prefix="", size=1.0, units=1.0, scale=1.0, rotation=(0.0, 0.0, 0.0),
-              location=(0.0, 0.0, 0.0), a_pose=False):
+              location=(0.0, 0.0, 0.0), a_pose=False, tails_across=False):
     """An armature from a bone table. size: the character's size against _BODY; units: world units per metre
     (100: a Z-up centimetre scene); scale / rotation / location: the object's transform (the armature data is
-    in units / scale)."""
+    in units / scale); tails_across: tails as an FBX import without automatic bone orientation leaves an engine's
+    bones, across the limb (the engine's bone axis is another), so only the heads are where the joints are."""
     points = {k: v * size for k, v in _BODY.items()}
     for side in ("left", "right"):
         points[f"{side}_heel_out"] = points[f"{side}_heel"] + (0, -0.05 * size, 0)
         points[f"{side}_breast"] = points[f"{side}_collar"] + (0.05 * size, -0.15 * size, -0.1 * size)
+        points[f"{side}_pole"] = points[f"{side}_knee"] + (0, -0.5 * size, 0)
+        points[f"{side}_pole_tip"] = points[f"{side}_pole"] + (0, 0, 0.1 * size)
+        for limb, a, b in (("thigh", "hip", "knee"), ("calf", "knee", "ankle"), ("upperarm", "shoulder", "elbow"),
+                           ("lowerarm", "elbow", "wrist")):
+            points[f"{side}_{limb}_mid"] = 0.5 * (points[f"{side}_{a}"] + points[f"{side}_{b}"])
     points["neck_mid"] = 0.5 * (points["neck"] + points["head"])
     if a_pose:
         _a_pose(points)
@@ -139,6 +163,11 @@ def build_rig(name, table, prefix="", size=1.0, units=1.0, scale=1.0, rotation=(
         bone = data.edit_bones.new(prefix + bone_name)
         if head is None:  # a root bone on the floor
             bone.head, bone.tail = local((0, 0, 0)), local((0, 0.2 * size, 0))
+        elif tails_across:
+            along = points[tail] - points[head]
+            across = np.cross(along, (0.0, 0.0, 1.0) if abs(along[2]) < 0.9 * np.linalg.norm(along) else (0.0, 1.0, 0.0))
+            bone.head = local(points[head])
+            bone.tail = local(points[head] + across / np.linalg.norm(across) * 0.5 * np.linalg.norm(along))
         else:
             bone.head, bone.tail = local(points[head]), local(points[tail])
         bone.roll = 0.37 * i
@@ -172,6 +201,47 @@ def rigify_generated():
     return obj
 
 
+def rigify_deform_only():
+    """A generated Rigify rig as a game engine gets it: an FBX export of its deform (DEF-) bones only (and the bones
+    they hang from), read back: no constraints, no IK or FK controls of the limbs."""
+    import tempfile
+    rig = rigify_generated()
+    for obj in list(bpy.context.scene.objects):
+        obj.select_set(obj == rig)
+    bpy.context.view_layer.objects.active = rig
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "deform_only.fbx")
+        assert bpy.ops.export_scene.fbx(filepath=path, use_selection=True, object_types={'ARMATURE'},
+                                        use_armature_deform_only=True, add_leaf_bones=False) == {'FINISHED'}
+        bpy.data.objects.remove(rig)
+        assert bpy.ops.import_scene.fbx(filepath=path) == {'FINISHED'}
+    obj = next(o for o in bpy.context.selected_objects if o.type == 'ARMATURE')
+    assert not any(pose_bone.constraints for pose_bone in obj.pose.bones) and "thigh_fk.L" not in obj.data.bones
+    obj["units"] = 1.0
+    return obj
+
+
+def rigify_def_bones_alone():
+    """The deform-only export as game-engine export scripts leave it: DEF- bones alone, each parented to its nearest
+    DEF- ancestor."""
+    obj = rigify_deform_only()
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode='EDIT')
+    bones = obj.data.edit_bones
+    for bone in list(bones):
+        if not bone.name.startswith("DEF-"):
+            parent = bone.parent
+            while parent is not None and not parent.name.startswith("DEF-"):
+                parent = parent.parent
+            for child in bone.children:
+                child.use_connect = False
+                child.parent = parent
+            bones.remove(bone)
+    bpy.ops.object.mode_set(mode='OBJECT')
+    assert all(b.name.startswith("DEF-") for b in obj.data.bones)
+    return obj
+
+
 def deform_bones(obj):
     """A generated Rigify rig's DEF- bone for each joint, what its mesh follows."""
     from moddm.retarget import presets
@@ -188,6 +258,10 @@ RIGS = {
     "rigify metarig": rigify_metarig,
     "rigify generated": rigify_generated,
     "vrm": lambda: build_rig("vrm", VRM, size=0.85, location=(-0.6, 0.2, 0.0)),
+    "ue4 mannequin": lambda: build_rig("SK_Mannequin", UE4_MANNEQUIN, size=1.0, units=100.0, tails_across=True),
+    "ik feet": lambda: build_rig("robot", IK_FEET, size=1.1, location=(0.3, 0.0, 0.0)),
+    "rigify deform only": rigify_deform_only,
+    "rigify DEF- bones alone": rigify_def_bones_alone,
 }
 
 _features = {}
@@ -294,6 +368,59 @@ def check(out, cleanup):
         assert out["p95"] < 10.0, out
     assert abs(out["floor_median"]) < 0.01, out
     assert out["turn"] < 60.0 and out["sign"] >= 0.0, out
+
+
+def check_strictly(out, cleanup):
+    """Third-party rigs with the cleanup on or off: bone directions within 3 degrees on average and 10 at the 95th
+    percentile, planted feet on the floor (frame by frame with the cleanup), no flips."""
+    assert out["mean"] < 3.0 and out["p95"] < 10.0, out
+    assert abs(out["floor_median"]) < 0.01 and (not cleanup or out["floor_p95"] < 0.01), out
+    assert out["turn"] < 60.0 and out["sign"] >= 0.0, out
+
+
+def test_ue4_mannequin():
+    """Unreal Engine 4's mannequin as Blender imports it: Z-up centimetres, IK and twist bones, tails across the
+    limbs."""
+    for cleanup in (False, True):
+        out = measure("ue4 mannequin", cleanup)
+        assert out["binding"].preset == "UNREAL" and not out["binding"].unmapped, out["binding"].report()
+        check_strictly(out, cleanup)
+
+
+def test_rigify_deform_only():
+    """A generated Rigify rig exported with its deform bones only (what reaches game engines) maps by the Rigify
+    names and takes the motion as the metarig does."""
+    for rig in ("rigify deform only", "rigify DEF- bones alone"):
+        for cleanup in (False, True):
+            out = measure(rig, cleanup)
+            assert out["binding"].preset == "RIGIFY" and not out["binding"].unmapped, out["binding"].report()
+            check_strictly(out, cleanup)
+
+
+def test_ik_feet_under_the_root():
+    """A game rig whose feet hang from the root (IK targets, with pole targets) maps by shape: the legs are keyed
+    and each foot bone is placed and turned where its shin ends, so the mesh on it follows the ankle."""
+    scene = bpy.context.scene
+    for cleanup in (False, True):
+        out = measure("ik feet", cleanup)
+        binding = out["binding"]
+        assert binding.preset == "SHAPE", binding.preset
+        for joint, bone in (("left_knee", "LowerLeg.L"), ("left_ankle", "Foot.L"), ("right_ankle", "Foot.R"),
+                            ("pelvis", "Hips")):
+            assert binding.mapping.get(J[joint]) == bone, (joint, binding.mapping.get(J[joint]))
+        check_strictly(out, cleanup)
+        obj = binding.object
+        units, gaps = float(obj["units"]), []
+        first, last = readback_frames(obj.animation_data.action)
+        for frame in range(first, last + 1):
+            scene.frame_set(frame)
+            for side in "LR":
+                foot, shin = obj.pose.bones[f"Foot.{side}"], obj.pose.bones[f"LowerLeg.{side}"]
+                gaps.append((obj.matrix_world @ foot.head - obj.matrix_world @ shin.tail).length / units)
+        print(f"  ik feet (cleanup {'on' if cleanup else 'off'}): foot head to shin end at most {max(gaps) * 100:.2f} cm")
+        assert max(gaps) < 0.01, max(gaps)
+        keyed = {c.data_path.split('"')[1] for c in obj.animation_data.action.fcurves}
+        assert "Foot.L" in keyed and "PoleTarget.L" not in keyed and "Root" not in keyed, keyed
 
 
 def test_mixamo_scaled_rotated():
@@ -540,7 +667,8 @@ suite.run(test_presets_from_the_module)
 suite.run(test_user_preset_validated)
 suite.run(test_bone_map_override_saved_as_preset)
 for test in (test_vrm_names, test_retarget_action, test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs,
-             test_game_rig_mapped_by_shape, test_rigify_metarig, test_rigify_generated_rig):
+             test_game_rig_mapped_by_shape, test_rigify_metarig, test_rigify_generated_rig, test_ue4_mannequin,
+             test_rigify_deform_only, test_ik_feet_under_the_root):
     if have_generator():
         suite.run(test)
     else:

@@ -7,6 +7,7 @@ packages=(
   libgtest-dev libopenblas0-pthread   # OpenBLAS: LibTorch links libblas.so.3, the reference BLAS is ~20x slower
   wordnet-base                        # lemmas and synonyms for words outside the model's vocabulary
   blender python3-matplotlib xz-utils
+  xvfb xauth libgl1-mesa-dri          # a real Blender window for blender_tests/window (software OpenGL)
   python3-distributed                 # Dask: scripts/dask_batch.py fans batch generation out over workers
   python3-torch                       # tests/test_twin.py checks the native code against PyTorch
   libgloo-dev                         # headers of LibTorch's Gloo backend: data-parallel training (docs/DISTRIBUTED.md)

@@ -7,7 +7,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install-deps.sh
-scripts/build.sh
+scripts/build.sh moddm _moddm   # the tests build the rest (the fuzz targets, the suites)
 prompt="${1:-a person walks forward, then waves with the right hand}"
 mkdir -p out
 build/native/cli/moddm generate "$prompt" --seconds 6 --seed 1 --out out/walk_wave.bvh

@@ -81,8 +81,12 @@ class _Shape:
         return float(np.linalg.norm(self.tail[name] - self.head[name]))
 
     def leg(self, name):
-        """A chain from `name` of at least three bones going down (thigh, shin, foot), else None."""
+        """A chain from `name` of at least three bones going down (thigh, shin, foot), else None. A two-bone leg
+        takes the bone called foot (or ankle) that starts where its shin ends, wherever that bone hangs (a game
+        rig's IK foot under the root)."""
         chain = self.chain(name, lambda c: -self.head[c][2])[:3]
+        if len(chain) == 2:
+            chain += self.loose_foot(chain[1])
         toes = self.children(chain[-1]) if len(chain) == 3 else []
         if toes:  # the toe: the foot's child reaching furthest forward (-Y), not a heel bone
             chain.append(min(toes, key=lambda c: self.tail[c][1]))
@@ -90,6 +94,13 @@ class _Shape:
             return None
         drops = [self.head[a][2] - self.head[b][2] for a, b in zip(chain, chain[1:3])]
         return chain if min(drops) > 0.1 * self.size else None
+
+    def loose_foot(self, shin):
+        """[the bone named as a foot nearest the shin's end, within a tenth of the rig's size], else []."""
+        below = set(self.chain(shin, lambda c: 0.0))
+        near = [b for b in self.bones if b not in below and ("foot" in _plain(b) or "ankle" in _plain(b))
+                and np.linalg.norm(self.head[b] - self.tail[shin]) < 0.1 * self.size]
+        return [min(near, key=lambda b: np.linalg.norm(self.head[b] - self.tail[shin]))] if near else []
 
     def hips(self):
         """(hips bone, [two leg chains], spine child) of the first bone, top down, with two legs and a child going up."""
@@ -123,8 +134,8 @@ def map_by_shape(bones, world, skeleton):
     names = {n: j for j, n in enumerate(skeleton.joint_names)}
     found = shape.hips() if shape.bones else None
     if found is None:
-        return {}, ("found no hips bone with two legs (chains of three bones going down: thigh, shin, foot) and the "
-                    "spine as children")
+        return {}, ("found no hips bone with two legs (chains of three bones going down: thigh, shin, foot, or "
+                    "thigh and shin with a bone called foot where the shin ends) and the spine as children")
     hips, legs, spine_root = found
     mapping = {0: hips}
     for leg in legs:
@@ -300,11 +311,19 @@ class RigBinding:
         # Where each joint is: its bone's head, or the preset's head_at bone where the control sits elsewhere.
         self.places = {j: head_at.get(skeleton.joint_names[j], bone.name) for j, bone in bones.items()}
         self.places = {j: name if name in obj.data.bones else bones[j].name for j, name in self.places.items()}
+        def at_rest(bone):
+            """Whether every bone above it stays at rest: unmapped, no follower, nothing driving it."""
+            parents = bone.parent_recursive
+            return all(p.name not in turns and free(p.name) for p in parents)
         described = []
         for j, bone in bones.items():
             place = obj.data.bones[self.places[j]]
-            described.append(dict(joint=j, ancestor=ancestor(bone), head=np.array(place.head_local),
-                                  frame=np.array(bone.matrix_local.to_3x3().normalized()), connected=bone.use_connect))
+            carried_by = ancestor(bone)
+            # A bone with nothing mapped above it other than the pelvis (a foot under the root) is placed where its
+            # limb ends and turned on its own.
+            described.append(dict(joint=j, ancestor=carried_by, head=np.array(place.head_local),
+                                  frame=np.array(bone.matrix_local.to_3x3().normalized()), connected=bone.use_connect,
+                                  floating=j != 0 and carried_by is None and at_rest(bone)))
         self.followers = list(followers)
         follower_specs = [dict(turns_with=followers[name], ancestor=ancestor(obj.data.bones[name]),
                                frame=np.array(obj.data.bones[name].matrix_local.to_3x3().normalized()))

@@ -97,6 +97,15 @@ Rig::Rig(RigSpec spec) : spec_(std::move(spec)) {
         (f.ancestor >= 0 && bone_of_[f.ancestor] < 0))
       throw std::invalid_argument("rig: a follower bone turns with or hangs from an unmapped joint");
   if (bone_of_[Pelvis] < 0) throw std::invalid_argument("rig: no bone plays the pelvis");
+  for (const RigBone& b : spec_.bones) {
+    if (b.floating && (b.joint == Pelvis || b.ancestor >= 0))
+      throw std::invalid_argument("rig: the bone for " + names[b.joint] +
+                                  " is floating but is the pelvis or hangs from a mapped joint");
+    int carrier = b.ancestor;
+    if (b.floating)
+      for (carrier = parents[b.joint]; bone_of_[carrier] < 0;) carrier = parents[carrier];
+    carrier_.push_back(carrier);
+  }
   if (spec_.bones[bone_of_[Pelvis]].connected)
     throw std::invalid_argument("the pelvis bone is connected to its parent, so it cannot move; disconnect it in Edit Mode");
 
@@ -146,7 +155,8 @@ Rig::Rig(RigSpec spec) : spec_(std::move(spec)) {
   exact_ = static_cast<int>(spec_.bones.size()) == kNumJoints && worst_length < 1e-3;
   located_.resize(spec_.bones.size());
   for (size_t k = 0; k < spec_.bones.size(); ++k)
-    located_[k] = spec_.bones[k].joint == Pelvis || (exact_ && !spec_.bones[k].connected);
+    located_[k] = spec_.bones[k].joint == Pelvis ||
+                  ((exact_ || spec_.bones[k].floating) && !spec_.bones[k].connected);
 
   Mat3 world_rotation = spec_.world.topLeftCorner<3, 3>();
   for (int c = 0; c < 3; ++c) world_rotation.col(c).normalize();
@@ -182,31 +192,38 @@ Rig Rig::reference() {
   return Rig(std::move(spec));
 }
 
+std::array<Vec3, kNumJoints> Rig::chain_heads(const std::array<Quat, kNumJoints>& carried, const Vec3& pelvis) const {
+  // A rest offset (armature space) turned by joint j's pose.
+  auto turn = [&](int j, const Vec3& v) -> Vec3 { return to_armature_ * (carried[j] * (to_armature_.transpose() * v)); };
+  const RigBone& root = spec_.bones[bone_of_[Pelvis]];
+  std::array<std::optional<Vec3>, kNumJoints> heads;
+  heads[Pelvis] = pelvis;
+  std::function<Vec3(int)> head = [&](int j) -> Vec3 {
+    if (!heads[j]) {
+      const int k = bone_of_[j], carrier = carrier_[k];
+      const RigBone& b = spec_.bones[k];
+      heads[j] = carrier < 0 ? Vec3(*heads[Pelvis] + b.head - root.head)
+                             : Vec3(head(carrier) + turn(carrier, b.head - spec_.bones[bone_of_[carrier]].head));
+    }
+    return *heads[j];
+  };
+  std::array<Vec3, kNumJoints> out;
+  for (int j = 0; j < kNumJoints; ++j) out[j] = bone_of_[j] >= 0 ? head(j) : Vec3::Zero();
+  return out;
+}
+
 std::array<Eigen::VectorXd, 2> Rig::foot_heights(const Rotations& carried, const Eigen::MatrixXd& pelvis) const {
   const Eigen::Index frames = pelvis.rows();
   std::array<Eigen::VectorXd, 2> out;
-  for (int side = 0; side < 2; ++side) {
-    out[side] = Eigen::VectorXd::Constant(frames, kInf);
-    if (spec_.feet[side].empty()) continue;
-    for (Eigen::Index t = 0; t < frames; ++t) {
-      // A rest offset (armature space) turned by joint j's pose.
-      auto turn = [&](int j, const Vec3& v) -> Vec3 { return to_armature_ * (carried[t][j] * (to_armature_.transpose() * v)); };
-      std::array<std::optional<Vec3>, kNumJoints> heads;
-      heads[Pelvis] = pelvis.row(t).transpose();
-      const RigBone& root = spec_.bones[bone_of_[Pelvis]];
-      std::function<Vec3(int)> head = [&](int j) -> Vec3 {
-        if (!heads[j]) {
-          const RigBone& b = spec_.bones[bone_of_[j]];
-          heads[j] = b.ancestor < 0 ? Vec3(*heads[Pelvis] + b.head - root.head)
-                                    : Vec3(head(b.ancestor) + turn(b.ancestor, b.head - spec_.bones[bone_of_[b.ancestor]].head));
-        }
-        return *heads[j];
-      };
+  for (int side = 0; side < 2; ++side) out[side] = Eigen::VectorXd::Constant(frames, kInf);
+  for (Eigen::Index t = 0; t < frames; ++t) {
+    const auto heads = chain_heads(carried[t], pelvis.row(t).transpose());
+    for (int side = 0; side < 2; ++side)
       for (const auto& [driver, point] : spec_.feet[side]) {
-        const Vec3 p = head(driver) + turn(driver, point - spec_.bones[bone_of_[driver]].head);
+        const Vec3 offset = point - spec_.bones[bone_of_[driver]].head;
+        const Vec3 p = heads[driver] + to_armature_ * (carried[t][driver] * (to_armature_.transpose() * offset));
         out[side][t] = std::min(out[side][t], up_.dot(apply(spec_.world, p)));
       }
-    }
   }
   return out;
 }
@@ -317,7 +334,9 @@ RigPose Rig::pose(const Joints& input, const RigPoseOptions& options) const {
     const RigBone& b = spec_.bones[k];
     Eigen::MatrixXd loc(frames, 3);
     for (Eigen::Index t = 0; t < frames; ++t) {
-      const Vec3 h = targets.row(t).segment<3>(3 * b.joint).transpose();
+      // A floating bone goes where the rig's chain puts its joint, so the mesh it carries stays on the limb.
+      const Vec3 h = b.floating ? chain_heads(carried[t], targets.row(t).leftCols<3>().transpose())[b.joint]
+                                : Vec3(targets.row(t).segment<3>(3 * b.joint).transpose());
       Vec3 offset = h - b.head;
       if (b.ancestor >= 0) {
         const Vec3 ha = targets.row(t).segment<3>(3 * b.ancestor).transpose();

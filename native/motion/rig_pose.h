@@ -22,6 +22,9 @@ struct RigBone {
   Eigen::Vector3d head = Eigen::Vector3d::Zero();
   Eigen::Matrix3d frame = Eigen::Matrix3d::Identity();  // rest axes as columns (Blender's bone matrix_local)
   bool connected = false;  // its head is fixed to its parent's tail, so it cannot be given a location
+  // It hangs from bones that stay at rest rather than from the joint before it (a game rig's foot, an IK target
+  // parented to the root): it is placed where the rig's own chain puts its joint and turned in armature space.
+  bool floating = false;
 };
 
 // A bone that plays no joint but turns with one, below a mapped ancestor: a control between mapped bones (a
@@ -89,12 +92,19 @@ class Rig {
   double floor() const { return floor_; }  // world height of the feet's lowest rest point
 
  private:
+  // Armature-space heads of the mapped joints at frame t, the rig's own bones carried by the solved rotations
+  // from the pelvis head at `pelvis` (unmapped joints are left zero).
+  std::array<Eigen::Vector3d, kNumJoints> chain_heads(const std::array<Eigen::Quaterniond, kNumJoints>& carried,
+                                                      const Eigen::Vector3d& pelvis) const;
   // World height of each foot's lowest point per frame, for a pose whose pelvis head is at `pelvis` (armature).
   std::array<Eigen::VectorXd, 2> foot_heights(const std::vector<std::array<Eigen::Quaterniond, kNumJoints>>& carried,
                                               const Eigen::MatrixXd& pelvis) const;
 
   RigSpec spec_;
   std::array<int, kNumJoints> bone_of_;  // index into spec_.bones, -1 unmapped
+  // Per bone, the joint whose bone carries its head: its ancestor, a floating bone's nearest mapped joint up the
+  // skeleton, -1 for bones placed with the pelvis.
+  std::vector<int> carrier_;
   double scale_ = 1.0;
   bool exact_ = false;
   std::vector<bool> located_;

@@ -77,8 +77,8 @@ Eigen::Matrix<double, R, C> fixed(const InputArray& a, const std::string& what) 
   return m;
 }
 
-// bones: a list of dicts {joint, ancestor, head (3,), frame (3, 3), connected}; feet: [left, right], each a list
-// of (joint, point (3,)).
+// bones: a list of dicts {joint, ancestor, head (3,), frame (3, 3), connected, floating (optional)}; feet: [left,
+// right], each a list of (joint, point (3,)).
 RigSpec to_rig_spec(const py::list& bones, const InputArray& world, const InputArray& reference_to_world,
                     const py::list& feet, const py::list& followers) {
   RigSpec spec;
@@ -92,6 +92,7 @@ RigSpec to_rig_spec(const py::list& bones, const InputArray& world, const InputA
     b.head = Eigen::Vector3d(head.at(0), head.at(1), head.at(2));
     b.frame = fixed<3, 3>(d["frame"].cast<InputArray>(), "bone frame");
     b.connected = d["connected"].cast<bool>();
+    b.floating = d.contains("floating") && d["floating"].cast<bool>();
     spec.bones.push_back(b);
   }
   for (const auto& item : followers) {
@@ -262,7 +263,8 @@ static RegisterBindings reg([](py::module_& m) {
   py::class_<Rig>(m, "Rig",
                   "A rig whose bones play skeleton joints, for the rig-pose stage (motion/rig_pose.h).\n"
                   "Rig(bones, world, reference_to_world, feet): bones a list of dicts {joint, ancestor (joint or\n"
-                  "None), head (3,), frame (3, 3) rest axes as columns, connected}, armature space; world (4, 4)\n"
+                  "None), head (3,), frame (3, 3) rest axes as columns, connected, floating (optional: hangs from bones\n"
+                  "at rest, as an IK foot under the root)}, armature space; world (4, 4)\n"
                   "armature -> world; reference_to_world (3, 3) reference axes (Y up, facing +Z) -> world axes;\n"
                   "feet [left, right], each a list of (joint carrying it, armature-space point); followers: bones\n"
                   "that play no joint but turn with one, dicts {turns_with (joint), ancestor (joint or None), frame}.")

@@ -17,6 +17,15 @@ const std::unordered_map<std::string, std::string>& closed_class() {
   return words;
 }
 
+}  // namespace
+
+std::string closed_class_tag(const std::string& word) {
+  const auto it = closed_class().find(word);
+  return it == closed_class().end() ? std::string() : it->second;
+}
+
+namespace {
+
 const char* kTagOf[4] = {"NOUN", "VERB", "ADJ", "ADV"};
 
 struct Reading {

@@ -15,6 +15,9 @@ struct TaggedWord {
   std::string tag;    // spaCy universal tag: NOUN VERB ADJ ADV ADP DET PRON NUM CCONJ SCONJ PART AUX INTJ
 };
 
+// The universal tag of a closed-class word ("DET" for "his", "INTJ" for "hello"), "" for an open-class word.
+std::string closed_class_tag(const std::string& word);
+
 // Tags the alphabetic tokens of a caption; numbers and punctuation are dropped, as HumanML3D's text_process.py
 // drops every token that is not purely alphabetic.
 std::vector<TaggedWord> tag_caption(const std::string& caption, const WordNetLexicon& lexicon);

@@ -86,6 +86,13 @@ std::vector<std::string> inflections(const std::string& lemma) {
   }
   return out;
 }
+
+// Determiners, pronouns, conjunctions and interjections carry no movement: no word is read as one ("hi" is not
+// the plural "his"). Directions ("up", "down") and numbers stay possible readings.
+bool is_function_word(const std::string& word) {
+  const std::string tag = closed_class_tag(word);
+  return !tag.empty() && tag != "ADP" && tag != "ADV" && tag != "ADJ" && tag != "NUM";
+}
 }  // namespace
 
 std::string Vocabulary::most_frequent(const std::vector<std::string>& lemmas, const std::string& token,
@@ -94,7 +101,7 @@ std::string Vocabulary::most_frequent(const std::vector<std::string>& lemmas, co
   int64_t best_count = -1;
   for (const std::string& lemma : lemmas)
     for (const std::string& form : inflections(lemma)) {
-      if (form == token || !contains(form) || count(form) <= best_count) continue;
+      if (form == token || !contains(form) || count(form) <= best_count || is_function_word(form)) continue;
       // An inflected form counts only when WordNet takes it back to the lemma ("sings" is not "sing" + "s").
       bool same_lemma = form == lemma;
       for (PartOfSpeech pos : kAllPartsOfSpeech) {
@@ -110,7 +117,7 @@ std::string Vocabulary::most_frequent(const std::vector<std::string>& lemmas, co
   // Irregular forms ("feet" for "foot", "ran" for "run"): vocabulary words WordNet takes back to a lemma.
   for (size_t i = 4; i < words_.size(); ++i) {
     const std::string& form = words_[i];
-    if (form == token || counts_[i] <= best_count || !is_alphabetic_token(form)) continue;
+    if (form == token || counts_[i] <= best_count || !is_alphabetic_token(form) || is_function_word(form)) continue;
     bool irregular = false;
     for (PartOfSpeech pos : kAllPartsOfSpeech) {
       for (const std::string& base : lexicon.base_forms(form, pos))
@@ -147,6 +154,8 @@ bool is_punctuation_token(const std::string& token) {
 
 WordMapping Vocabulary::map_with_wordnet(const std::string& token, const std::string& tag,
                                          const WordNetLexicon& lexicon) const {
+  // An interjection ("hello", "okay") is left alone: whatever WordNet lists for it ("hi" as Hawaii) is unrelated.
+  if (closed_class_tag(token) == "INTJ") return {};
   // Readings of the token, the most frequent part of speech first.
   struct Reading {
     std::string lemma;

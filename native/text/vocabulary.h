@@ -56,7 +56,8 @@ class Vocabulary {
   // same word, any part of speech), then, in the part of speech the caption gives the word (pos_tagger; none for
   // closed-class words such as "down" or "up"), synonyms and hypernyms up to two levels up through
   // WordNetLexicon::backoff_sets (body-motion senses, else the first sense; no hierarchy roots), the most
-  // frequent vocabulary word of the first set holding one; else <unk>: an unrelated word would be worse.
+  // frequent vocabulary word of the first set holding one; never a function word ("his") and never for an
+  // interjection ("hello"); else <unk>: an unrelated word would be worse.
   // Without a lexicon every such token is unknown. drop_unknown_punctuation leaves out tokens of punctuation
   // only that the vocabulary lacks ("." in "a person walks forward."), which would otherwise read as <unk>.
   Encoded encode(const std::string& caption, const WordNetLexicon* lexicon, bool drop_unknown_punctuation = false) const;

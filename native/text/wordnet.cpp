@@ -82,6 +82,16 @@ bool ends_with(const std::string& s, const char* suffix) {
   return s.size() >= n && s.compare(s.size() - n, n, suffix) == 0;
 }
 
+// Lexicographer files of speech, thought and feeling: noun.cognition 09, noun.communication 10, noun.feeling 12,
+// noun.motive 16; verb.cognition 31, verb.communication 32, verb.emotion 37. A word whose first sense is one of
+// these ("hello", "please") has no reading as a movement, so back-off leaves it alone instead of taking the
+// first sense's other words ("hi", which a vocabulary may hold only as the plural "his").
+bool motion_free_sense(int lex_file, PartOfSpeech pos) {
+  if (pos == PartOfSpeech::Noun) return lex_file == 9 || lex_file == 10 || lex_file == 12 || lex_file == 16;
+  if (pos == PartOfSpeech::Verb) return lex_file == 31 || lex_file == 32 || lex_file == 37;
+  return false;
+}
+
 }  // namespace
 
 std::string WordNetLexicon::default_directory() {
@@ -298,7 +308,8 @@ std::vector<uint32_t> WordNetLexicon::backoff_senses(const std::string& lemma, P
       if (int(k) < entry->tagged) tagged_motion.push_back(entry->offsets[k]);
     }
   if (!tagged_motion.empty()) return tagged_motion;
-  if (motion.empty()) motion.push_back(entry->offsets.front());
+  if (motion.empty() && !motion_free_sense(synset(entry->offsets.front(), pos).lex_file, pos))
+    motion.push_back(entry->offsets.front());
   return motion;
 }
 

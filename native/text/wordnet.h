@@ -58,11 +58,11 @@ class WordNetLexicon {
   // above so that a word is never read as an unrelated one: only its senses about the body in motion (verb.motion,
   // verb.body, verb.contact; noun.body) when it has any (only those seen in WordNet's sense-tagged corpus when one
   // of them was: "sit" is never the rare "seat, sit: show to a seat", a kind of "put"), else only its first (most
-  // frequent) sense, so "leg" is a
-  // limb and never the "leg, stage" of a journey. depth 0: the other words of those synsets; depth d >= 1: the
-  // words of the synsets d hypernym links above them, without the roots of WordNet's hierarchies (the verbs
-  // "move", "travel", "act", the noun "entity"), which are too general to stand for the word ("jump" is not
-  // "move").
+  // frequent) sense, so "leg" is a limb and never the "leg, stage" of a journey; none when that first sense is
+  // about speech, thought or feeling ("hello" is a greeting, not a movement). depth 0: the other words of those
+  // synsets; depth d >= 1: the words of the synsets d hypernym links above them, without the roots of WordNet's
+  // hierarchies (the verbs "move", "travel", "act", the noun "entity"), which are too general to stand for the
+  // word ("jump" is not "move").
   std::vector<std::vector<std::string>> backoff_sets(const std::string& lemma, PartOfSpeech pos, int depth) const;
 
  private:

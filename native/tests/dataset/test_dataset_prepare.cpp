@@ -3,7 +3,6 @@
 
 #include <Eigen/Geometry>
 
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -14,6 +13,7 @@
 #include "dataset/dataset_prepare.h"
 #include "motion/feature_codec.h"
 #include "motion/npy.h"
+#include "../motion/bandai_test_data.h"
 #include "prepared_checks.h"
 
 namespace fs = std::filesystem;
@@ -26,35 +26,8 @@ const std::vector<std::string> kClips{"dataset-1_bow_masculinity_001", "dataset-
                                       "dataset-1_walk_chimpira_002", "dataset-1_walk-right_normal_001",
                                       "dataset-1_run_happy_001"};
 
-// A Bandai-Namco-layout folder (data/*.bvh + *.json, cfg/) with the clips above, copied from the extracted
-// data set or extracted from the archive beside the clone; empty when neither exists.
-fs::path labelled_source(const fs::path& root) {
-  const std::string set = "Bandai-Namco-Research-Motiondataset-1";
-  const char* home = std::getenv("HOME");
-  const fs::path cache = fs::path(home ? home : "/root") / ".cache" / "bandai-namco-motion";
-  std::vector<std::string> members{set + "/cfg/content_label.txt", set + "/cfg/style_label.txt"};
-  for (const auto& clip : kClips) {
-    members.push_back(set + "/data/" + clip + ".bvh");
-    members.push_back(set + "/data/" + clip + ".json");
-  }
-  fs::path from;
-  if (fs::exists(cache / members.back())) {
-    from = cache;
-  } else {
-    const fs::path archive = fs::path(MODDM_SHARED_DATA) / "bandai-namco-motion.tar.xz";
-    if (!fs::exists(archive)) return {};
-    std::string command = "tar xJf '" + archive.string() + "' -C '" + root.string() + "' --occurrence=1";
-    for (const auto& m : members) command += " 'bandai-namco-motion/" + m + "'";
-    if (std::system(command.c_str()) != 0) return {};
-    from = root / "bandai-namco-motion";
-  }
-  const fs::path source = root / "labelled";
-  for (const auto& m : members) {
-    fs::create_directories((source / m).parent_path());
-    fs::copy_file(from / m, source / m, fs::copy_options::overwrite_existing);
-  }
-  return source / set;
-}
+// A Bandai-Namco-layout folder with the clips above; empty when the data is not found.
+fs::path labelled_source(const fs::path& root) { return test::bandai_labelled_subset(root / "labelled", kClips); }
 
 class PrepareTest : public ::testing::Test {
  protected:
@@ -71,7 +44,7 @@ class PrepareTest : public ::testing::Test {
   }
   static void TearDownTestSuite() { fs::remove_all(root_); }
   void SetUp() override {
-    if (source_.empty()) GTEST_SKIP() << "Bandai-Namco data not found (extract ../shared/data/bandai-namco-motion.tar.xz)";
+    if (source_.empty()) GTEST_SKIP() << MODDM_BANDAI_MISSING;
   }
   static std::vector<std::string> ids() {
     std::vector<std::string> all;

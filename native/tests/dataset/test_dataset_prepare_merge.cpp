@@ -2,7 +2,6 @@
 // real CMU trials (files.tsv + captions.tsv with HumanML3D's splits) merged into one prepared set.
 #include <gtest/gtest.h>
 
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -11,6 +10,7 @@
 #include <sstream>
 #include <unistd.h>
 
+#include "../motion/bandai_test_data.h"
 #include "../motion/cmu_test_data.h"
 #include "dataset/dataset_prepare.h"
 #include "motion/feature_codec.h"
@@ -27,24 +27,10 @@ const std::vector<std::string> kBandaiClips{"dataset-1_bow_masculinity_001", "da
 // Train trials, a val trial, and 55_01, whose clips HumanML3D puts in train and val (the trial goes to val).
 const std::vector<std::string> kCmuTrials{"01_01", "02_01", "07_02", "55_01"};
 
-fs::path bandai_cache() {
-  const char* home = std::getenv("HOME");
-  return fs::path(home ? home : "/root") / ".cache" / "bandai-namco-motion";
-}
-
-// The Bandai-Namco clips above in their layout (data/*.bvh + *.json, cfg/); empty without the extracted set.
+// The Bandai-Namco clips above in their layout (data/*.bvh + *.json, cfg/); empty when the data is not found.
 fs::path bandai_subset(const fs::path& root) {
-  const std::string set = "Bandai-Namco-Research-Motiondataset-1";
-  std::vector<std::string> members{set + "/cfg/content_label.txt", set + "/cfg/style_label.txt"};
-  for (const auto& clip : kBandaiClips)
-    for (const char* ext : {".bvh", ".json"}) members.push_back(set + "/data/" + clip + ext);
-  for (const auto& m : members)
-    if (!fs::exists(bandai_cache() / m)) return {};
-  for (const auto& m : members) {
-    fs::create_directories((root / "bandai" / m).parent_path());
-    fs::copy_file(bandai_cache() / m, root / "bandai" / m);
-  }
-  return root / "bandai";
+  const fs::path set = test::bandai_labelled_subset(root / "bandai", kBandaiClips);
+  return set.empty() ? set : set.parent_path();
 }
 
 // The CMU trials above with their rows of files.tsv and captions.tsv and their ASF files.
@@ -95,7 +81,7 @@ class PrepareMergeTest : public ::testing::Test {
   static void TearDownTestSuite() { fs::remove_all(root_); }
   void SetUp() override {
     if (bandai_.empty() || cmu_.empty())
-      GTEST_SKIP() << "needs the extracted Bandai-Namco set in " << bandai_cache() << " and the CMU set";
+      GTEST_SKIP() << "needs the Bandai-Namco and CMU sets: " MODDM_BANDAI_MISSING;
   }
   static fs::path root_, bandai_, cmu_;
   static PrepareSummary summary_;

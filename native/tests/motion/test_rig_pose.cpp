@@ -71,42 +71,48 @@ RigSpec blender_rig() {
   return spec;
 }
 
+// Forward kinematics of a posed rig at frame t in armature space, Blender's way: a bone's pose matrix is its
+// parent's times the rest offset from the parent times its own local rotation (a bone without a mapped ancestor
+// hangs from bones at rest). Indexed like RigSpec::bones.
+std::vector<Eigen::Affine3d> posed_bones(const Rig& rig, const RigPose& pose, Eigen::Index t) {
+  const auto& bones = rig.spec().bones;
+  std::vector<Eigen::Affine3d> posed(bones.size());
+  std::array<int, kNumJoints> index;
+  index.fill(-1);
+  for (size_t k = 0; k < bones.size(); ++k) index[bones[k].joint] = static_cast<int>(k);
+  auto rest_of = [&](const RigBone& b) {
+    Eigen::Affine3d rest = Eigen::Affine3d::Identity();
+    rest.linear() = b.frame;
+    rest.translation() = b.head;
+    return rest;
+  };
+  for (size_t k = 0; k < bones.size(); ++k) {
+    const RigBone& b = bones[k];
+    const auto q = pose.rotations[k].row(t);
+    Eigen::Affine3d basis = Eigen::Affine3d::Identity();
+    basis.linear() = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).toRotationMatrix();
+    if (pose.locations[k]) basis.translation() = pose.locations[k]->row(t).transpose();
+    posed[k] = b.ancestor < 0 ? rest_of(b) * basis
+                              : posed[index[b.ancestor]] * rest_of(bones[index[b.ancestor]]).inverse() * rest_of(b) * basis;
+  }
+  return posed;
+}
+
 TEST(RigPose, ScaledRotatedRigFollowsTheBoneDirections) {
   const Rig rig(blender_rig());
   EXPECT_NEAR(rig.scale(), 1.2, 1e-9);
   EXPECT_FALSE(rig.exact());
   const Joints joints = fixture_joints();
   const RigPose pose = rig.pose(joints);
-  // Forward kinematics of the rig in world space, Blender's way: a bone's pose matrix is its parent's times the
-  // rest offset from the parent times its own local rotation.
   const auto& bones = rig.spec().bones;
   const Eigen::Matrix3d world3 = rig.spec().world.topLeftCorner<3, 3>();
+  std::array<int, kNumJoints> index;
+  index.fill(-1);
+  for (size_t k = 0; k < bones.size(); ++k) index[bones[k].joint] = static_cast<int>(k);
   double worst = 0.0;
   std::vector<double> lowest;
   for (Eigen::Index t = 0; t < joints.rows(); ++t) {
-    std::vector<Eigen::Affine3d> posed(bones.size());
-    std::array<int, kNumJoints> index;
-    index.fill(-1);
-    for (size_t k = 0; k < bones.size(); ++k) {
-      const RigBone& b = bones[k];
-      index[b.joint] = static_cast<int>(k);
-      const auto q = pose.rotations[k].row(t);
-      Eigen::Affine3d basis = Eigen::Affine3d::Identity();
-      basis.linear() = Eigen::Quaterniond(q[0], q[1], q[2], q[3]).toRotationMatrix();
-      if (pose.locations[k]) basis.translation() = pose.locations[k]->row(t).transpose();
-      Eigen::Affine3d rest = Eigen::Affine3d::Identity();
-      rest.linear() = b.frame;
-      rest.translation() = b.head;
-      if (b.ancestor < 0) {
-        posed[k] = rest * basis;
-      } else {
-        const int a = index[b.ancestor];
-        Eigen::Affine3d parent_rest = Eigen::Affine3d::Identity();
-        parent_rest.linear() = bones[a].frame;
-        parent_rest.translation() = bones[a].head;
-        posed[k] = posed[a] * parent_rest.inverse() * rest * basis;
-      }
-    }
+    const std::vector<Eigen::Affine3d> posed = posed_bones(rig, pose, t);
     std::vector<Vec3> heads(bones.size());
     for (size_t k = 0; k < bones.size(); ++k) heads[k] = posed[k].translation();
     double low = 1e9;
@@ -142,6 +148,42 @@ TEST(RigPose, FootCleanupHoldsPlantedFeet) {
   for (int j : {int(Pelvis), int(Spine3), int(Head), int(LeftWrist)})
     EXPECT_EQ((pinned.col(3 * j) - joints.col(3 * j)).cwiseAbs().maxCoeff(), 0.0);
   EXPECT_THROW(pin_feet(joints, FootContacts::Zero(3, 4)), std::invalid_argument);
+}
+
+// A game rig's feet hang from the root, not from the shins (IK targets): placed where the shin ends and turned as
+// the chained foot would be, the posed rig is the chained rig's, frame by frame.
+TEST(RigPose, FloatingFeetGoWhereTheShinsEnd) {
+  const Rig chained(blender_rig());
+  RigSpec spec = blender_rig();
+  for (RigBone& b : spec.bones)
+    if (b.joint == LeftAnkle || b.joint == RightAnkle) {
+      b.ancestor = -1;
+      b.floating = true;
+    }
+  const Rig floating(spec);
+  const Joints joints = fixture_joints();
+  FootContacts contacts = FootContacts::Zero(joints.rows(), 4);
+  contacts.topRows(30).setOnes();
+  for (const bool cleanup : {false, true}) {
+    RigPoseOptions options;
+    options.contacts = contacts;
+    options.pin_feet = options.feet_on_floor = cleanup;
+    const RigPose a = chained.pose(joints, options), b = floating.pose(joints, options);
+    double worst_place = 0.0, worst_turn = 0.0;
+    for (Eigen::Index t = 0; t < joints.rows(); ++t) {
+      const auto pa = posed_bones(chained, a, t), pb = posed_bones(floating, b, t);
+      for (size_t k = 0; k < pa.size(); ++k) {
+        worst_place = std::max(worst_place, (pa[k].translation() - pb[k].translation()).norm());
+        worst_turn = std::max(worst_turn, (pa[k].linear() - pb[k].linear()).norm());
+      }
+    }
+    EXPECT_LT(worst_place, 1e-6) << "cleanup " << cleanup;  // armature units (cm)
+    EXPECT_LT(worst_turn, 1e-9) << "cleanup " << cleanup;
+  }
+  for (size_t k = 0; k < spec.bones.size(); ++k)
+    EXPECT_EQ(floating.located(static_cast<int>(k)), spec.bones[k].joint == Pelvis || spec.bones[k].floating);
+  spec.bones[0].floating = true;  // the pelvis cannot float
+  EXPECT_THROW(Rig{spec}, std::invalid_argument);
 }
 
 TEST(RigPose, RefusesRigsItCannotPose) {

@@ -5,13 +5,12 @@
 #include <fstream>
 #include <set>
 
+#include "../motion/bandai_test_data.h"
 #include "text/tokenizer.h"
 
 using namespace moddm;
 
 namespace {
-
-const char* kBandaiRoot = "/root/.cache/bandai-namco-motion";
 
 // Labels of both mocap sets, as their cfg files list them (with the dataset prefix).
 const std::vector<std::string> kDataset1Contents = {
@@ -84,17 +83,22 @@ std::vector<std::string> read_labels(const std::string& path) {
 TEST(Captions, EveryDataset1LabelPairHasDistinctCaptions) { check_dataset("dataset-1_", kDataset1Contents, kDataset1Styles); }
 TEST(Captions, EveryDataset2LabelPairHasDistinctCaptions) { check_dataset("dataset-2_", kDataset2Contents, kDataset2Styles); }
 
-TEST(Captions, CoversTheLabelsOfTheMocapFilesWhenPresent) {
+TEST(Captions, CoversTheLabelsOfTheMocapFiles) {
+  std::vector<std::string> members;
+  for (const char* set : {"Bandai-Namco-Research-Motiondataset-1", "Bandai-Namco-Research-Motiondataset-2"})
+    for (const char* table : {"/cfg/content_label.txt", "/cfg/style_label.txt"})
+      members.push_back(set + std::string(table));
+  const std::vector<std::string>& tables = test::shared_data("bandai-namco-motion", members);
+  if (tables.size() != members.size()) GTEST_SKIP() << MODDM_BANDAI_MISSING;
   int checked = 0;
-  for (const char* set : {"Bandai-Namco-Research-Motiondataset-1", "Bandai-Namco-Research-Motiondataset-2"}) {
-    const std::string cfg = std::string(kBandaiRoot) + "/" + set + "/cfg/";
-    for (const std::string& content : read_labels(cfg + "content_label.txt"))
-      for (const std::string& style : read_labels(cfg + "style_label.txt")) {
+  for (size_t set = 0; set < tables.size(); set += 2)
+    for (const std::string& content : read_labels(tables[set]))
+      for (const std::string& style : read_labels(tables[set + 1])) {
         EXPECT_EQ(captions_for_labels(content, style, 1, 3).size(), 3u);
         ++checked;
       }
-  }
-  if (checked == 0) GTEST_SKIP() << "Bandai-Namco label files not found under " << kBandaiRoot;
+  EXPECT_EQ(checked, int(kDataset1Contents.size() * kDataset1Styles.size() +
+                         kDataset2Contents.size() * kDataset2Styles.size()));
 }
 
 TEST(Captions, AreDeterministicForASeedAndVaryWithIt) {

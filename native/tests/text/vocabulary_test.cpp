@@ -1,6 +1,9 @@
 #include "text/vocabulary.h"
 
+#include <fstream>
+
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "text/tokenizer.h"
 #include "wordnet_support.h"
@@ -221,4 +224,30 @@ TEST(Vocabulary, SynonymMappingPrefersTheFrequentVocabularyWord) {
   const WordMapping* jogs = mapping_of(e, "jogs");
   ASSERT_NE(jogs, nullptr);
   EXPECT_EQ(jogs->mapped_to, "runs");
+}
+
+// Greetings, interjections and function words have no movement to read: with the shipped model's vocabulary and
+// with one that lacks them, each is itself or <unk>, never another word ("hello" was read as "his").
+TEST(Vocabulary, LeavesMotionFreeWordsAlone) {
+  REQUIRE_WORDNET(wn);
+  std::ifstream shipped_file(std::string(MODDM_SOURCE_DIR) + "/models/default/diffusion.json");
+  ASSERT_TRUE(shipped_file) << "models/default/diffusion.json is missing";
+  const Vocabulary shipped = Vocabulary::from_json(nlohmann::json::parse(shipped_file).at("vocabulary"));
+  const Vocabulary without_them = Vocabulary::build(
+      {"a person walks forward and waves his hand", "a man raises the left arm", "someone runs and jumps"}, 1);
+  const std::vector<std::string> motion_free = {
+      "hello", "hi",     "hey",  "howdy",  "goodbye",   "bye", "farewell", "please", "okay", "ok",
+      "thanks", "cheers", "yes", "wow",    "greetings", "the", "his",      "her",    "a",    "oh"};
+  for (const Vocabulary* v : {&shipped, &without_them})
+    for (const std::string& word : motion_free)
+      for (const std::string& caption :
+           {"a person jogs forward, then waves " + word + " with the left hand", word + " a person walks"}) {
+        const Encoded e = v->encode(caption, wn);
+        const WordMapping* m = mapping_of(e, word);
+        if (m == nullptr) {
+          EXPECT_TRUE(v->contains(word)) << caption;
+          continue;
+        }
+        EXPECT_EQ(m->how, "unknown") << caption << ": '" << word << "' read as '" << m->mapped_to << "'";
+      }
 }
