@@ -369,7 +369,6 @@ class MODDM_OT_create_reference_armature(bpy.types.Operator):
         obj.select_set(True)
         context.view_layer.objects.active = obj
         context.scene.moddm.target = obj
-        context.view_layer.update()  # the view frames the evaluated objects: the rig where it now stands
         if context.area is not None and context.area.type == 'VIEW_3D':
             with context.temp_override(area=context.area, region=_window_region(context.area)):
                 bpy.ops.view3d.view_selected()

@@ -64,6 +64,7 @@ def check_framed():
     return None
 
 
+bpy.context.preferences.view.show_splash = False  # read before the splash opens, which would hide the view
 # After the window is drawn; the view's smooth transition takes a fraction of a second.
 bpy.app.timers.register(create_from_the_panel, first_interval=2.0)
 bpy.app.timers.register(check_framed, first_interval=5.0)
