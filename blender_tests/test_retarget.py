@@ -104,6 +104,60 @@ UE4_MANNEQUIN = _sides({
     "upperarm_twist_01_{s}": ("{s}_upperarm_mid", "{s}_elbow", "upperarm_{s}"),
     "lowerarm_twist_01_{s}": ("{s}_lowerarm_mid", "{s}_wrist", "lowerarm_{s}"),
 }, "l", "r")
+# The mannequin's feet: the ankle 13 cm up over a long heel, the ball 3.5 cm up, so the foot bone points steeply down.
+UE4_FEET = {f"{side}_{part}": np.array((sign * x, y, z)) for side, sign in (("left", 1.0), ("right", -1.0))
+            for part, (x, y, z) in (("ankle", (0.095, 0.03, 0.13)), ("foot", (0.10, -0.10, 0.035)),
+                                    ("toe_tip", (0.10, -0.17, 0.035)), ("heel", (0.095, 0.08, 0.0)))}
+
+
+def skin_feet(obj, foot_bones):
+    """A box for each foot of the rig, from its heel to past its toes and from the floor to the ankle, skinned to
+    the foot bones (foot_bones: per side, (ankle bone, ball bone)): the vertices behind the ball to the first."""
+    units = float(obj["units"])
+    for ankle_name, ball_name in foot_bones:
+        ankle, ball = (np.array(obj.matrix_world @ obj.data.bones[n].head_local) for n in (ankle_name, ball_name))
+        xs, ys, zs = (ankle[0] - 0.045 * units, ankle[0] + 0.045 * units), (ball[1] - 0.06 * units, ankle[1] + 0.06 * units), (0.0, ankle[2])
+        corners = [(x, y, z) for x in xs for y in ys for z in zs]
+        faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+        data = bpy.data.meshes.new(f"foot {ankle_name}")
+        data.from_pydata(corners, [], faces)
+        mesh = bpy.data.objects.new(f"foot {ankle_name}", data)
+        bpy.context.scene.collection.objects.link(mesh)
+        groups = {name: mesh.vertex_groups.new(name=name) for name in (ankle_name, ball_name)}
+        for i, corner in enumerate(corners):
+            groups[ankle_name if corner[1] > ball[1] else ball_name].add([i], 1.0, 'REPLACE')
+        mesh.modifiers.new("Armature", 'ARMATURE').object = obj
+    return obj
+
+
+def mesh_soles(obj, contact, frames):
+    """Per planted frame, the lowest vertex of the meshes skinned to obj (the planted feet's soles: every vertex
+    below the ankle) above their lowest point at rest, in metres; None without such meshes."""
+    meshes = [m for m in bpy.data.objects if m.type == 'MESH' and any(
+        mod.type == 'ARMATURE' and mod.object == obj for mod in m.modifiers)]
+    if not meshes:
+        return None
+    units, scene = float(obj["units"]), bpy.context.scene
+    side_of = {m: "left" if (m.matrix_world @ m.data.vertices[0].co).x > obj.matrix_world.translation.x else "right"
+               for m in meshes}
+    rest = min((m.matrix_world @ v.co).z for m in meshes for v in m.data.vertices)
+    heights = []
+    for k in range(frames):
+        scene.frame_set(k + 1)
+        planted = {side for side, channels in (("left", (0, 1)), ("right", (2, 3))) if contact[k, list(channels)].any()}
+        if not planted:
+            continue
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        low = []
+        for m in meshes:
+            if side_of[m] in planted:
+                evaluated = m.evaluated_get(depsgraph)
+                low += [(evaluated.matrix_world @ v.co).z for v in evaluated.to_mesh().vertices]
+                evaluated.to_mesh_clear()
+        heights.append((min(low) - rest) / units)
+    return np.array(heights)
+
+
 # A game rig whose feet are IK targets under the root bone, not under the shins, with knee pole targets.
 IK_FEET = _sides({
     "Root": (None, None, None), **{name: bone for name, bone in GAME.items() if not name.startswith("Toe")},
@@ -125,12 +179,13 @@ VRM = _sides({
 
 
 def build_rig(name, table, prefix="", size=1.0, units=1.0, scale=1.0, rotation=(0.0, 0.0, 0.0),
-              location=(0.0, 0.0, 0.0), a_pose=False, tails_across=False):
+              location=(0.0, 0.0, 0.0), a_pose=False, tails_across=False, body=None):
     """An armature from a bone table. size: the character's size against _BODY; units: world units per metre
     (100: a Z-up centimetre scene); scale / rotation / location: the object's transform (the armature data is
     in units / scale); tails_across: tails as an FBX import without automatic bone orientation leaves an engine's
-    bones, across the limb (the engine's bone axis is another), so only the heads are where the joints are."""
-    points = {k: v * size for k, v in _BODY.items()}
+    bones, across the limb (the engine's bone axis is another), so only the heads are where the joints are; body:
+    points replacing _BODY's (metres, standing on z = 0)."""
+    points = {k: v * size for k, v in dict(_BODY, **(body or {})).items()}
     for side in ("left", "right"):
         points[f"{side}_heel_out"] = points[f"{side}_heel"] + (0, -0.05 * size, 0)
         points[f"{side}_breast"] = points[f"{side}_collar"] + (0.05 * size, -0.15 * size, -0.1 * size)
@@ -258,7 +313,9 @@ RIGS = {
     "rigify metarig": rigify_metarig,
     "rigify generated": rigify_generated,
     "vrm": lambda: build_rig("vrm", VRM, size=0.85, location=(-0.6, 0.2, 0.0)),
-    "ue4 mannequin": lambda: build_rig("SK_Mannequin", UE4_MANNEQUIN, size=1.0, units=100.0, tails_across=True),
+    "ue4 mannequin": lambda: skin_feet(build_rig("SK_Mannequin", UE4_MANNEQUIN, size=1.0, units=100.0,
+                                                 tails_across=True, body=UE4_FEET),
+                                       [("foot_l", "ball_l"), ("foot_r", "ball_r")]),
     "ik feet": lambda: build_rig("robot", IK_FEET, size=1.1, location=(0.3, 0.0, 0.0)),
     "rigify deform only": rigify_deform_only,
     "rigify DEF- bones alone": rigify_def_bones_alone,
@@ -352,7 +409,11 @@ def measure(rig, foot_contacts, measured=None):
             group = [c for c in action.fcurves if c.data_path == curve.data_path]
             q = np.array([[p.co[1] for p in c.keyframe_points] for c in sorted(group, key=lambda c: c.array_index)]).T
             signs.append(np.sum(q[1:] * q[:-1], -1).min())
-    out = dict(rig=rig, mean=errors.mean(), p95=np.percentile(errors, 95), max=errors.max(),
+    soles = mesh_soles(obj, contact, frames)
+    if soles is not None:
+        print(f"  {rig}: planted soles above the floor median {np.median(soles) * 100:.2f} cm, |p95| "
+              f"{np.percentile(np.abs(soles), 95) * 100:.2f} cm, lowest {soles.min() * 100:.1f} cm")
+    out = dict(rig=rig, soles=soles, mean=errors.mean(), p95=np.percentile(errors, 95), max=errors.max(),
                floor_median=np.median(lowest), floor_p95=np.percentile(np.abs(lowest), 95),
                floor_min=lowest.min(), floor_max=lowest.max(), turn=max(turns), sign=min(signs), worst_bone=worst_bone, binding=binding)
     print(f"  {rig} (cleanup {'on' if foot_contacts else 'off'}): directions mean {out['mean']:.2f} deg, p95 "
@@ -372,9 +433,15 @@ def check(out, cleanup):
 
 def check_strictly(out, cleanup):
     """Third-party rigs with the cleanup on or off: bone directions within 3 degrees on average and 10 at the 95th
-    percentile, planted feet on the floor (frame by frame with the cleanup), no flips."""
+    percentile, the lowest planted foot on the floor, frame by frame with the cleanup (the sole of the mesh on the
+    feet where there is one, the foot bones then within 1 cm), no flips."""
     assert out["mean"] < 3.0 and out["p95"] < 10.0, out
-    assert abs(out["floor_median"]) < 0.01 and (not cleanup or out["floor_p95"] < 0.01), out
+    soles = out["soles"]
+    if soles is None:
+        assert abs(out["floor_median"]) < 0.01 and (not cleanup or out["floor_p95"] < 0.01), out
+    else:
+        assert abs(np.median(soles)) < 0.01 and (not cleanup or np.percentile(np.abs(soles), 95) < 0.01), out
+        assert abs(out["floor_median"]) < 0.01, out
     assert out["turn"] < 60.0 and out["sign"] >= 0.0, out
 
 

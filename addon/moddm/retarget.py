@@ -1,5 +1,6 @@
 """Which bone of an armature plays each skeleton joint, and the armature described to the native rig-pose stage
 (rest heads and frames, mapped ancestors, feet), which turns motion into that armature's pose-bone keys."""
+import bpy
 import numpy as np
 
 from .native import H3D_TO_BLENDER, ModdmError, Skeleton, require
@@ -230,6 +231,32 @@ def vrm_overrides(humanoid, bone_names, skeleton):
     return chosen, missing
 
 
+# Per foot, the lowest vertices at rest of the mesh skinned to it stand for its sole.
+_SOLE_VERTICES = 64
+
+
+def _sole(obj, carried):
+    """[(joint, armature-space point)] of the sole of the meshes obj deforms: their lowest vertices at rest whose
+    strongest weight is on a foot bone (carried: {bone name: the joint carrying it}). A mesh's sole, not its bones,
+    stands on the floor: an ankle bone set high above a long heel (Unreal's mannequin) would put the heel into the
+    floor."""
+    found = []
+    for mesh in bpy.data.objects:
+        if mesh.type != 'MESH' or not any(m.type == 'ARMATURE' and m.object == obj for m in mesh.modifiers):
+            continue
+        joint_of_group = {g.index: carried[g.name] for g in mesh.vertex_groups if g.name in carried}
+        if not joint_of_group:
+            continue
+        world = np.array(mesh.matrix_world)
+        for vertex in mesh.data.vertices:
+            strongest = max(vertex.groups, key=lambda g: g.weight, default=None)
+            if strongest is not None and strongest.group in joint_of_group:
+                found.append((joint_of_group[strongest.group], world @ np.append(np.array(vertex.co), 1.0)))
+    found.sort(key=lambda item: item[1][2])  # world height
+    to_armature = np.linalg.inv(np.array(obj.matrix_world))
+    return [(joint, (to_armature @ point)[:3]) for joint, point in found[:_SOLE_VERTICES]]
+
+
 # Constraints that set a bone's rotation or place from other bones, overriding its own keys.
 _DRIVING = {'COPY_TRANSFORMS', 'COPY_ROTATION', 'CHILD_OF', 'DAMPED_TRACK', 'TRACK_TO', 'LOCKED_TRACK', 'STRETCH_TO',
             'IK', 'ARMATURE', 'TRANSFORM'}
@@ -332,19 +359,20 @@ class RigBinding:
         self.properties = [(p["bone"], p["property"], p["value"]) for p in table.get("properties", [])
                            if p["bone"] in obj.pose.bones and p["property"] in obj.pose.bones[p["bone"]]]
         # A foot: the ankle's bone and every bone under it, each point moving with the nearest mapped bone at or
-        # above it; the lowest at rest is the rig's floor.
+        # above it, and the sole of the mesh skinned to them; the lowest at rest is the rig's floor.
         feet = []
         for side in ("left", "right"):
             ankle = skeleton.joint_names.index(f"{side}_ankle")
-            points, stack = [], [bones[ankle]] if ankle in bones else []
+            points, carried, stack = [], {}, [bones[ankle]] if ankle in bones else []
             while stack:
                 bone = stack.pop()
                 stack.extend(bone.children)
                 driver = bone
                 while driver.name not in joint_of:
                     driver = driver.parent
-                points += [(joint_of[driver.name], np.array(p)) for p in (bone.head_local, bone.tail_local)]
-            feet.append(points)
+                carried[bone.name] = joint_of[driver.name]
+                points += [(carried[bone.name], np.array(p)) for p in (bone.head_local, bone.tail_local)]
+            feet.append(points + _sole(obj, carried))
         self.bone_joints = [d["joint"] for d in described]
         try:
             self.rig = require("Rig")(described, world, H3D_TO_BLENDER, feet, follower_specs)
