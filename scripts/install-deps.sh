@@ -6,6 +6,7 @@ packages=(
   libeigen3-dev nlohmann-json3-dev libtorch-dev pybind11-dev python3-dev python3-numpy python3-pytest
   libgtest-dev libopenblas0-pthread   # OpenBLAS: LibTorch links libblas.so.3, the reference BLAS is ~20x slower
   wordnet-base                        # lemmas and synonyms for words outside the model's vocabulary
+  libicu-dev                          # Unicode tables of the sentence encoder's word-piece tokenizer
   blender python3-matplotlib xz-utils
   python3-distributed                 # Dask: scripts/dask_batch.py fans batch generation out over workers
   python3-torch                       # tests/test_twin.py checks the native code against PyTorch

@@ -12,7 +12,7 @@ foreach(layer motion text dataset models training eval)
     endif()
     target_compile_definitions(${layer}_tests PRIVATE
       MODDM_FIXTURES="${MODDM_FIXTURES}" MODDM_SHARED_DATA="${MODDM_SHARED_DATA}"
-      MODDM_SOURCE_DIR="${MODDM_SOURCE_DIR}")
+      MODDM_SOURCE_DIR="${MODDM_SOURCE_DIR}" MODDM_PYTHON="${Python3_EXECUTABLE}")
     gtest_discover_tests(${layer}_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS native)
   endif()
 endforeach()
