@@ -1,5 +1,6 @@
 #include "models/model_file.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -22,6 +23,16 @@ std::string shape_string(const torch::Tensor& t) {
 }
 
 std::string temporary_path(const std::string& path) { return path + ".tmp"; }
+
+// Checked in slices of 1 M values: isfinite over a whole embedding table would hold temporaries of several times
+// its size at once (58 MB for the sentence encoder's word pieces).
+bool all_finite(const torch::Tensor& t) {
+  constexpr int64_t kSlice = 1 << 20;
+  const torch::Tensor flat = t.reshape(-1);
+  for (int64_t at = 0; at < flat.numel(); at += kSlice)
+    if (!torch::isfinite(flat.narrow(0, at, std::min(kSlice, flat.numel() - at))).all().item<bool>()) return false;
+  return true;
+}
 
 void rename_into_place(const std::string& tmp, const std::string& path) {
   std::error_code ec;
@@ -107,9 +118,10 @@ TensorMap load_tensors(const std::string& path) {
     throw std::runtime_error("missing weight file " + path + "; copy it beside its manifest, as the training run wrote them");
   TensorMap out;
   try {
-    const std::string bytes = read_checked_weight_archive(path, kMaxNetworkValues * int64_t(sizeof(float)));
+    std::string bytes = read_checked_weight_archive(path, kMaxNetworkValues * int64_t(sizeof(float)));
     torch::serialize::InputArchive archive;
     archive.load_from(bytes.data(), bytes.size());
+    std::string().swap(bytes);  // the archive holds copies: the file's bytes need not stay beside the tensors
     for (const std::string& key : archive.keys()) {
       torch::Tensor t;
       archive.read(key, t);
@@ -176,7 +188,7 @@ void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, 
   for (auto& [name, t] : target) {
     const torch::Tensor& stored = tensors.at(name);
     // A diverged run saves NaN weights that load silently and generate NaN motion far from the cause.
-    if (stored.is_floating_point() && !torch::isfinite(stored).all().item<bool>())
+    if (stored.is_floating_point() && !all_finite(stored))
       throw std::runtime_error(path + ": tensor '" + name + "' holds NaN or infinite values (a diverged training run " +
                                "or a damaged file); use an earlier checkpoint or retrain the model");
     t.copy_(stored.to(t.scalar_type()));

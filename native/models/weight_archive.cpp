@@ -2,7 +2,6 @@
 
 #include <filesystem>
 #include <fstream>
-#include <iterator>
 #include <stdexcept>
 
 namespace moddm {
@@ -172,9 +171,11 @@ std::string read_checked_weight_archive(const std::string& path, int64_t max_rec
   // The zip's own records (names, headers, the TorchScript code) are a small share of the file.
   if (size > uint64_t(max_record_bytes) + (uint64_t(64) << 20))
     fail(std::to_string(size) + " bytes, more than a model's weights may hold");
+  // Sized up front: a string grown by appending would hold up to twice the file while it is read.
   std::ifstream in(path, std::ios::binary);
-  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (!in.good() && !in.eof()) fail("cannot read it");
+  std::string bytes(size, '\0');
+  if (!in.read(bytes.data(), static_cast<std::streamsize>(size)) || in.peek() != std::char_traits<char>::eof())
+    fail("cannot read it");
   check_weight_archive(bytes, max_record_bytes);
   return bytes;
 }
