@@ -151,7 +151,7 @@ def native_names(tensors):
     """Hugging Face BertModel names -> the native BertEncoder's (models/sentence_encoder.h); the pooler and the
     position-id buffer are not used."""
     renamed = {
-        "embeddings.word_embeddings.weight": "word_embeddings.weight",
+        "embeddings.word_embeddings.weight": "word_embeddings",
         "embeddings.position_embeddings.weight": "position_embeddings.weight",
         "embeddings.token_type_embeddings.weight": "token_type_embeddings.weight",
         "embeddings.LayerNorm.weight": "embedding_norm.weight",

@@ -8,6 +8,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install-deps.sh
 scripts/build.sh
+/usr/bin/python3 scripts/fetch_text_encoder.py   # the pretrained sentence encoder, cached in ~/.cache/moddm
 prompt="${1:-a person walks forward, then waves with the right hand}"
 mkdir -p out
 build/native/cli/moddm generate "$prompt" --seconds 6 --seed 1 --out out/walk_wave.bvh

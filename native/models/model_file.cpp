@@ -195,6 +195,12 @@ void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, 
   }
 }
 
+int64_t config_int(const nlohmann::json& j, const std::string& key, const std::string& what) {
+  if (!j.contains(key) || !j[key].is_number_integer())
+    throw std::runtime_error(what + ": config field \"" + key + "\" is missing or not an integer");
+  return j[key].get<int64_t>();
+}
+
 void require_at_most(int64_t value, int64_t limit, const std::string& field) {
   if (value > limit)
     throw std::invalid_argument(field + " is " + std::to_string(value) + ", more than the limit of " +

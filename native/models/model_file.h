@@ -41,6 +41,9 @@ TensorMap half_precision(TensorMap tensors);
 // Copies `tensors` into `module` (converting dtype, e.g. fp16 storage -> fp32) after check_shapes.
 void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, const std::string& path);
 
+// The integer j[key]; throws std::runtime_error "<what>: config field "<key>" is missing or not an integer".
+int64_t config_int(const nlohmann::json& j, const std::string& key, const std::string& what);
+
 // Throws std::invalid_argument naming `field` and the limit when value > limit. The config fields that size tensors
 // are bounded, so that a damaged or forged manifest is refused before it allocates gigabytes or hangs.
 void require_at_most(int64_t value, int64_t limit, const std::string& field);
