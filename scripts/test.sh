@@ -6,7 +6,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/install-deps.sh
 scripts/build.sh
-/usr/bin/python3 scripts/fetch_text_encoder.py   # the sentence encoder and tokenizer reference its tests compare with
+# The sentence encoder and the tokenizer reference its tests compare with; without them those tests skip.
+/usr/bin/python3 scripts/fetch_text_encoder.py || [ "${MODDM_ALLOW_SKIPS:-0}" = 1 ]
 log=build/ctest-summary.log
 ctest --test-dir build --output-on-failure -j "$(nproc)" "$@" | tee "$log"
 if grep -q "The following tests did not run" "$log"; then
