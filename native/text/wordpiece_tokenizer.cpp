@@ -28,7 +28,7 @@ bool is_punctuation(UChar32 c) {
   return ascii || in_category(c, U_GC_P_MASK);
 }
 
-// The ideograph blocks of Hugging Face's BertNormalizer (its list skips U+2B820..2B91F, as the reference does).
+// The ideograph blocks of Hugging Face's BertNormalizer, which skips U+2B820..2B91F (checked against it).
 bool is_cjk_ideograph(UChar32 c) {
   return (c >= 0x4E00 && c <= 0x9FFF) || (c >= 0x3400 && c <= 0x4DBF) || (c >= 0x20000 && c <= 0x2A6DF) ||
          (c >= 0x2A700 && c <= 0x2B73F) || (c >= 0x2B740 && c <= 0x2B81F) || (c >= 0x2B920 && c <= 0x2CEAF) ||
@@ -162,7 +162,8 @@ int64_t WordPieceTokenizer::special_id(const std::string& token, const std::stri
   const auto it = ids_.find(token);
   if (it == ids_.end())
     throw std::runtime_error("the vocabulary " + source + " has no " + token +
-                             " token; it is not a BERT WordPiece vocabulary (vocab.txt of the text encoder)");
+                             " token: it is not a BERT word-piece vocabulary; install the text encoder again with "
+                             "scripts/fetch_text_encoder.py");
   return it->second;
 }
 
@@ -207,7 +208,7 @@ void WordPieceTokenizer::append_pieces(const std::string& text, std::vector<int6
     const std::pair<std::string, int64_t>* special = nullptr;
     for (const auto& candidate : specials_) {
       const size_t at = text.find(candidate.first, begin);
-      if (at < found || (at == found && at != std::string::npos && candidate.first.size() > special->first.size())) {
+      if (at < found) {  // no special token is a prefix of another: the first match is the only one there
         found = at;
         special = &candidate;
       }
