@@ -114,9 +114,14 @@ def test_token_features_are_the_last_layer(encoders):
     assert np.abs(features - want).max() < 2e-3
 
 
-def test_long_sentences_are_cut_to_max_tokens(encoders):
+def test_long_sentences_are_cut_as_sentence_transformers_cuts_them(encoders):
     native, _ = encoders
-    ids = native.token_ids("walk " * 1000)
-    assert len(ids) == native.max_tokens == 256
-    assert ids[0] == 101 and ids[-1] == 102
+    assert native.max_tokens == 256
     assert native.encode(["walk " * 1000]).shape == (1, native.width)
+    sys.path.insert(0, str(fetch_text_encoder.python_dir()))
+    tokenizers = pytest.importorskip("tokenizers")
+    reference = tokenizers.Tokenizer.from_file(os.path.join(MODEL, "tokenizer.json"))
+    reference.no_padding()
+    reference.enable_truncation(native.max_tokens)
+    for text in ["walk " * 1000, "unaffable " * 300, "a, " * 200 + "end", "\u4e2d" * 600, "x" * 5000]:
+        assert native.token_ids(text) == reference.encode(text).ids
