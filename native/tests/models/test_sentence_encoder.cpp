@@ -3,17 +3,18 @@
 // to do. Its accuracy against the released all-MiniLM-L6-v2 weights is tests/test_sentence_encoder.py's.
 #include <gtest/gtest.h>
 #include <torch/torch.h>
-#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
-#include <functional>
 
+#include "../motion/input_files.h"
 #include "models/model_file.h"
 #include "models/sentence_encoder.h"
 
 namespace fs = std::filesystem;
 using namespace moddm;
+using moddm::testing::error_of;
+using moddm::testing::scratch;
 
 namespace {
 
@@ -31,15 +32,6 @@ SentenceEncoderConfig tiny_config() {
   return c;
 }
 
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "";
-}
-
 // A model directory holding a random tiny encoder; returns its network for comparison.
 BertEncoder write_tiny_directory(const fs::path& dir) {
   torch::manual_seed(3);
@@ -53,12 +45,6 @@ BertEncoder write_tiny_directory(const fs::path& dir) {
   for (const std::string& token : kVocabulary) vocab << token << "\n";
   return network;
 }
-
-struct TempDir {
-  fs::path path = fs::temp_directory_path() / ("moddm-sentence-encoder-" + std::to_string(getpid()));
-  TempDir() { fs::create_directories(path); }
-  ~TempDir() { fs::remove_all(path); }
-};
 
 }  // namespace
 
@@ -79,9 +65,9 @@ TEST(SentenceEncoder, PaddingAndBatchingChangeNothing) {
 }
 
 TEST(SentenceEncoder, LoadsAWrittenDirectoryAndEncodesAsItsNetwork) {
-  TempDir dir;
-  BertEncoder network = write_tiny_directory(dir.path);
-  const auto encoder = SentenceEncoder::load(dir.path.string());
+  const fs::path dir = scratch("written/").parent_path();
+  BertEncoder network = write_tiny_directory(dir);
+  const auto encoder = SentenceEncoder::load(dir.string());
   // "walks" is a word piece; "persons" is not: [UNK]. max_tokens 6 keeps [CLS] + 4 pieces + [SEP].
   EXPECT_EQ(encoder->token_ids("A person walks"), (std::vector<int64_t>{2, 4, 5, 6, 3}));
   EXPECT_EQ(encoder->token_ids("persons runs runs runs runs"), (std::vector<int64_t>{2, 1, 7, 7, 7, 3}));
@@ -97,19 +83,19 @@ TEST(SentenceEncoder, LoadsAWrittenDirectoryAndEncodesAsItsNetwork) {
 }
 
 TEST(SentenceEncoder, SaysWhatIsMissingOrWrongAndWhatToDo) {
-  TempDir dir;
-  const std::string path = dir.path.string();
+  const fs::path dir = scratch("damaged/").parent_path();
+  const std::string path = dir.string();
   EXPECT_NE(error_of([&] { SentenceEncoder::load(path); }).find("scripts/fetch_text_encoder.py"), std::string::npos);
-  write_tiny_directory(dir.path);
-  fs::remove(dir.path / "sentence_encoder.pt");
+  write_tiny_directory(dir);
+  fs::remove(dir / "sentence_encoder.pt");
   const std::string missing = error_of([&] { SentenceEncoder::load(path); });
   EXPECT_NE(missing.find("missing weight file"), std::string::npos) << missing;
   EXPECT_NE(missing.find("fetch_text_encoder.py"), std::string::npos) << missing;
-  write_tiny_directory(dir.path);
-  std::ofstream(dir.path / "vocab.txt") << "[PAD]\n[UNK]\n[CLS]\n[SEP]\n";
+  write_tiny_directory(dir);
+  std::ofstream(dir / "vocab.txt") << "[PAD]\n[UNK]\n[CLS]\n[SEP]\n";
   EXPECT_NE(error_of([&] { SentenceEncoder::load(path); }).find("holds 4 word pieces, the encoder's config 8"),
             std::string::npos);
-  write_tiny_directory(dir.path);
+  write_tiny_directory(dir);
   model_file::write_manifest(path, SentenceEncoder::kManifest,
                              {{"format", SentenceEncoder::kFormat},
                               {"format_version", SentenceEncoder::kFormatVersion},

@@ -1,4 +1,4 @@
-// Scratch files for the tests of readers of outside input (motion and dataset tests).
+// Scratch files and error messages for the tests of readers of outside input (motion, dataset, text and models tests).
 #pragma once
 #include <unistd.h>
 
@@ -23,11 +23,12 @@ inline std::string write(const std::filesystem::path& path, const std::string& t
   return path.string();
 }
 
-// The message of the std::runtime_error that f throws; empty when it throws none.
+// The message of the exception (std::runtime_error, std::invalid_argument, ...) that f throws; empty when it throws
+// none.
 inline std::string error_of(const std::function<void()>& f) {
   try {
     f();
-  } catch (const std::runtime_error& e) {
+  } catch (const std::exception& e) {
     return e.what();
   }
   return "";

@@ -8,21 +8,23 @@
 
 #include <gtest/gtest.h>
 #include <sys/wait.h>
-#include <unistd.h>
 
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-#include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
 
 #include "../motion/cmu_test_data.h"
+#include "../motion/input_files.h"
 #include "text/captions.h"
 #include "text_encoder_dir.h"
 
 namespace fs = std::filesystem;
 using moddm::WordPieceTokenizer;
+using moddm::testing::error_of;
+using moddm::testing::scratch;
+using moddm::testing::write;
 using Pieces = std::vector<std::string>;
 
 namespace {
@@ -37,21 +39,6 @@ std::string repeat(const std::string& s, int n) {
   std::string out;
   for (int i = 0; i < n; ++i) out += s;
   return out;
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "";
-}
-
-fs::path write_temp(const std::string& name, const std::string& text) {
-  const fs::path path = fs::temp_directory_path() / (name + "-" + std::to_string(getpid()));
-  std::ofstream(path, std::ios::binary) << text;
-  return path;
 }
 
 }  // namespace
@@ -109,9 +96,8 @@ TEST(WordPieceTokenizer, RefusesBadVocabulariesSayingWhatToDo) {
   EXPECT_NE(error_of([] { WordPieceTokenizer({"[UNK]", "[CLS]", "", "[SEP]"}, "v"); }).find("empty line 3"),
             std::string::npos);
   EXPECT_NE(error_of([] { WordPieceTokenizer({"[PAD]", "[CLS]", "[SEP]", "a"}, "v"); }).find("no [UNK]"), std::string::npos);
-  const fs::path crlf = write_temp("vocab-crlf.txt", "[PAD]\r\n[UNK]\r\n[CLS]\r\n[SEP]\r\nwant\r\n");
-  EXPECT_EQ(WordPieceTokenizer::from_vocab_file(crlf.string()).tokenize("WANT"), (Pieces{"want"}));
-  fs::remove(crlf);
+  const std::string crlf = write(scratch("vocab-crlf.txt"), "[PAD]\r\n[UNK]\r\n[CLS]\r\n[SEP]\r\nwant\r\n");
+  EXPECT_EQ(WordPieceTokenizer::from_vocab_file(crlf).tokenize("WANT"), (Pieces{"want"}));
 }
 
 namespace {
@@ -137,10 +123,10 @@ TextSets reference_texts() {
 
 // Runs scripts/wordpiece_reference.py; false when `tokenizers` is not installed.
 bool live_reference(const TextSets& sets, const std::string& tokenizer_json, IdSets& ids) {
-  const fs::path in = write_temp("wordpiece-in.json", nlohmann::json(sets).dump());
-  const fs::path out = fs::temp_directory_path() / ("wordpiece-out-" + std::to_string(getpid()) + ".json");
+  const std::string in = write(scratch("wordpiece-in.json"), nlohmann::json(sets).dump());
+  const fs::path out = scratch("wordpiece-out.json");
   const std::string command = std::string("'") + MODDM_PYTHON + "' '" + MODDM_SOURCE_DIR +
-                              "/scripts/wordpiece_reference.py' '" + tokenizer_json + "' '" + in.string() + "' '" +
+                              "/scripts/wordpiece_reference.py' '" + tokenizer_json + "' '" + in + "' '" +
                               out.string() + "'";
   const int status = std::system(command.c_str());
   fs::remove(in);
