@@ -20,7 +20,7 @@ const char* const kInstall = "install it with scripts/fetch_text_encoder.py";
 // One post-LayerNorm transformer layer of BERT.
 class BertLayerImpl : public torch::nn::Module {
  public:
-  BertLayerImpl(const SentenceEncoderConfig& c) : heads_(c.heads) {
+  explicit BertLayerImpl(const SentenceEncoderConfig& c) : heads_(c.heads) {
     const auto norm = torch::nn::LayerNormOptions({c.width}).eps(c.layer_norm_eps);
     query_ = register_module("query", torch::nn::Linear(c.width, c.width));
     key_ = register_module("key", torch::nn::Linear(c.width, c.width));
