@@ -108,4 +108,5 @@ fuzz_target(diffusion_dir ${native}/models/motion_generator.cpp ${native}/models
             ${text_sources})
 target_compile_definitions(fuzz_diffusion_dir PRIVATE MODDM_DATA_DIR="${native}/data"
                            MODDM_FUZZ_TOKENIZER_SEED="${CMAKE_CURRENT_SOURCE_DIR}/seeds/model_dir/tiny_fp16_tokenizer")
-target_link_libraries(fuzz_diffusion_dir PRIVATE ${TORCH_LIBRARIES})
+find_package(ICU REQUIRED COMPONENTS uc)  # the word-piece tokenizer among the text sources
+target_link_libraries(fuzz_diffusion_dir PRIVATE ${TORCH_LIBRARIES} ICU::uc)
