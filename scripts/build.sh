@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Configures and builds moddm into build/ (the module lands in addon/moddm/).
+# Configures and builds moddm into build/ (the modules for CPython 3.11 and 3.13 land in addon/moddm/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=/usr/bin/python3 >/dev/null
+mapfile -t python_args < <(scripts/python_envs.sh --cmake-args)
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE=/usr/bin/python3 "${python_args[@]}" >/dev/null
 cmake --build build -j "$(nproc)"
