@@ -1,10 +1,12 @@
-"""Shared set-up for the Blender tests: the add-on from the source tree, the fixture, a tiny test runner."""
+"""Shared set-up for the Blender tests: the add-on from the source tree, the fixture, a tiny test runner. A test
+runs the same in a Blender binary (`blender -b --factory-startup --python-exit-code 1 -P test.py`) and under the bpy
+module (`python test.py` in a venv with PyPI's bpy), as blender_tests/CMakeLists.txt registers it."""
 import os
 import sys
 import traceback
 
-import addon_utils
-import bpy
+import bpy  # first: under the bpy module, importing it is what puts addon_utils on sys.path
+import addon_utils  # noqa: E402
 import numpy as np
 from mathutils import Matrix, Vector
 
@@ -13,7 +15,11 @@ FIXTURE = os.path.join(SOURCE_DIR, "..", "shared", "fixtures", "humanml3d", "012
 sys.path.insert(0, os.path.join(SOURCE_DIR, "addon"))
 
 addon_utils.enable("moddm", default_set=True)
-from moddm import generation, native  # noqa: E402,F401  (re-exported to the tests)
+import moddm  # noqa: E402
+from moddm import compat, generation, native  # noqa: E402,F401  (re-exported to the tests)
+
+# The add-on's preferences: keyed by its package, "moddm" here, bl_ext.<repository>.moddm when an extension.
+PREFERENCES = bpy.context.preferences.addons[moddm.__name__].preferences
 
 # A trained model: MODDM_MODEL_DIR, else the one the add-on ships with (tests that need it skip without it).
 MODEL_DIR = os.environ.get("MODDM_MODEL_DIR") or generation.default_model_dir()
@@ -21,6 +27,17 @@ MODEL_DIR = os.environ.get("MODDM_MODEL_DIR") or generation.default_model_dir()
 
 def have_generator():
     return hasattr(native.module(), "Generator") and os.path.isdir(MODEL_DIR)
+
+
+def blender_command(*args, script=None, expr=None):
+    """The command that runs `script` (or the Python `expr`) in a new headless Blender of the same release as this
+    one, with `args` after `--`. Under the bpy module there is no binary (bpy.app.binary_path is empty): the same
+    Python interpreter runs it then, the script importing bpy as the tests do."""
+    if bpy.app.binary_path:
+        run = ["-P", script] if script else ["--python-expr", expr]
+        return [bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1", *run, "--", *args]
+    run = [script] if script else ["-c", "import bpy\n" + expr]
+    return [sys.executable, *run, "--", *args]
 
 
 def fixture_features():
@@ -105,7 +122,7 @@ SKIP_EXIT_CODE = 77  # blender_tests/CMakeLists.txt gives ctest the same SKIP_RE
 
 class Suite:
     def __init__(self, name):
-        self.name, self.passed, self.failed, self.skipped = name, 0, 0, 0
+        self.name, self.passed, self.failed, self.skipped, self.not_applicable = name, 0, 0, 0, 0
 
     def run(self, test):
         only = os.environ.get("MODDM_TEST_ONLY")  # comma-separated test names, to run a few while iterating
@@ -126,8 +143,16 @@ class Suite:
         self.skipped += 1
         print(f"SKIP {test.__name__}: {reason}")
 
+    def does_not_apply(self, test, reason):
+        """A test of something this Blender release does not have (extensions before 4.2): said with the reason,
+        and the suite still passes. A skip, by contrast, is something missing that the run should have had."""
+        self.not_applicable += 1
+        print(f"N/A  {test.__name__}: {reason}")
+
     def finish(self):
         """Exits 1 on a failure; SKIP_EXIT_CODE when a test was skipped, so that ctest reports the suite as skipped
         (and scripts/test.sh fails) rather than as passed."""
-        print(f"{self.name}: {self.passed} passed, {self.failed} failed, {self.skipped} skipped")
+        print(f"{self.name}: {self.passed} passed, {self.failed} failed, {self.skipped} skipped"
+              + (f", {self.not_applicable} not applicable to Blender {bpy.app.version_string}"
+                 if self.not_applicable else ""))
         sys.exit(1 if self.failed else SKIP_EXIT_CODE if self.skipped else 0)

@@ -4,19 +4,17 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
-from harness import MODEL_DIR, Suite, fixture_features, have_generator  # noqa: E402
+from harness import MODEL_DIR, PREFERENCES as preferences, Suite, compat, fixture_features, have_generator  # noqa: E402
 
 from moddm import generation  # noqa: E402
 from moddm.armature import create_reference_armature  # noqa: E402
 from moddm.native import ModdmError  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
 
-preferences = bpy.context.preferences.addons["moddm"].preferences
-
 
 def state():
     objects = sorted(o.name for o in bpy.data.objects)
-    actions = sorted((a.name, len(a.fcurves)) for a in bpy.data.actions)
+    actions = sorted((a.name, len(compat.action_fcurves(a))) for a in bpy.data.actions)
     assigned = {o.name: o.animation_data.action.name for o in bpy.data.objects
                 if o.animation_data and o.animation_data.action}
     return objects, actions, assigned

@@ -5,15 +5,13 @@ import sys
 import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import bpy  # noqa: E402
-from harness import MODEL_DIR, SOURCE_DIR, Suite, have_generator  # noqa: E402
+from harness import MODEL_DIR, SOURCE_DIR, Suite, blender_command, have_generator  # noqa: E402
 
 BATCH = os.path.join(SOURCE_DIR, "addon", "moddm", "batch.py")
 
 
 def run_batch(*args):
-    command = [bpy.app.binary_path, "-b", "--factory-startup", "-P", BATCH, "--"] + list(args)
-    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    result = subprocess.run(blender_command(*args, script=BATCH), capture_output=True, text=True, timeout=600)
     print("\n".join("  | " + line for line in result.stdout.splitlines() if "moddm" in line or "[" in line))
     return result
 

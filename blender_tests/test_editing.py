@@ -8,7 +8,8 @@ from types import SimpleNamespace
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import MODEL_DIR, Suite, fixture_features, have_generator, mixamo_rig, native  # noqa: E402
+from harness import (MODEL_DIR, PREFERENCES as preferences, Suite, compat, fixture_features,  # noqa: E402
+                     have_generator, mixamo_rig, native)
 
 from moddm import editing, generation, readback  # noqa: E402
 from moddm.keying import key_joints, resample  # noqa: E402
@@ -18,7 +19,6 @@ from moddm.retarget import RigBinding  # noqa: E402
 TOLERANCE = 0.01  # metres, as read back after keying
 BLEND = editing.blend_frames()
 skeleton = native.Skeleton()
-preferences = bpy.context.preferences.addons["moddm"].preferences
 
 
 def key(obj, features, name, foot_contacts=False):
@@ -29,7 +29,7 @@ def key(obj, features, name, foot_contacts=False):
 
 def snapshot(action):
     """Every key of an action, to check it is left untouched."""
-    return {(c.data_path, c.array_index): np.array([tuple(k.co) for k in c.keyframe_points]) for c in action.fcurves}
+    return {(c.data_path, c.array_index): np.array([tuple(k.co) for k in c.keyframe_points]) for c in compat.action_fcurves(action)}
 
 
 def same(a, b):

@@ -5,10 +5,10 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import (MODEL_DIR, Suite, fixture_features, have_generator, mixamo_rig, native,  # noqa: E402
-                     world_heads)
+from harness import (MODEL_DIR, PREFERENCES as preferences, Suite, compat, fixture_features,  # noqa: E402
+                     have_generator, mixamo_rig, native, world_heads)
 
-from moddm import generation  # noqa: E402
+from moddm import generation, keying  # noqa: E402
 from moddm.armature import create_reference_armature, rest_heads  # noqa: E402
 from moddm.retarget import RigBinding  # noqa: E402
 
@@ -65,16 +65,16 @@ def test_fixture_keys_reproduce_joints():
 
 def test_existing_action_preserved():
     obj = create_reference_armature(bpy.context)
-    old = bpy.data.actions.new("hand keyed")
-    curve = old.fcurves.new('pose.bones["head"].rotation_quaternion', index=0)
-    curve.keyframe_points.insert(1, 0.5)
-    obj.animation_data_create().action = old
+    old, new_fcurve = keying.new_action(obj, "hand keyed")
+    old.use_fake_user = False  # as an action keyed by hand: keying a new one must keep it
+    new_fcurve('pose.bones["head"].rotation_quaternion', 0, "head").keyframe_points.insert(1, 0.5)
     _, first, _ = key_fixture(obj, name="walk one")
     _, second, _ = key_fixture(obj, name="walk one")
     assert obj.animation_data.action == second and second != first
     assert first.name == "walk one" and second.name.startswith("walk one") and second.name != first.name
     assert old.name in bpy.data.actions and old.use_fake_user and first.use_fake_user
-    assert len(old.fcurves) == 1 and old.fcurves[0].keyframe_points[0].co[1] == 0.5
+    [curve] = compat.action_fcurves(old)
+    assert curve.keyframe_points[0].co[1] == 0.5
 
 
 def test_resample_to_scene_rate():
@@ -209,7 +209,6 @@ def test_generate_operator_variations():
     settings = bpy.context.scene.moddm
     settings.prompt, settings.seconds, settings.variations, settings.steps = "a person jumps", 2.4, 2, 10
     settings.target = obj
-    preferences = bpy.context.preferences.addons["moddm"].preferences
     preferences.model_dir = MODEL_DIR
     try:
         assert bpy.ops.moddm.generate() == {'FINISHED'}

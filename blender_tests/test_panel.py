@@ -9,9 +9,9 @@ import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import blf  # noqa: E402
 import bpy  # noqa: E402
-from harness import MODEL_DIR, SOURCE_DIR, Suite, have_generator  # noqa: E402
+import blf  # noqa: E402
+from harness import MODEL_DIR, PREFERENCES as preferences, SOURCE_DIR, Suite, have_generator  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 from moddm import generation, job, panel  # noqa: E402
@@ -19,7 +19,6 @@ from moddm.armature import create_reference_armature  # noqa: E402
 
 BUILD_DIR = os.environ.get("MODDM_BUILD_DIR") or os.path.join(SOURCE_DIR, "build")
 CLI = os.path.join(BUILD_DIR, "native", "cli", "moddm")
-preferences = bpy.context.preferences.addons["moddm"].preferences
 
 
 def settings_for(rig, prompt="a person walks forward", seconds=2.0, steps=2):
@@ -187,7 +186,7 @@ def test_labels_fit_sidebar():
     # panel's margins; a property split gives its label 40% of that; text is drawn at 11 px with ~8 px padding.
     content = 220 - 26 - 2 * 8
     label_room, padding, checkbox = 0.4 * content - 8, 8, 20
-    blf.size(0, 11, 72)
+    blf.size(0, 11)  # 3.4 took a dpi too, 72 by default; 4.0 dropped it
     rig = create_reference_armature(bpy.context)
     settings_for(rig)
     log = []

@@ -7,15 +7,15 @@ import tempfile
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import FIXTURE, SOURCE_DIR, Suite  # noqa: E402
+from harness import FIXTURE, SOURCE_DIR, Suite, blender_command  # noqa: E402
 
 SCRIPT = os.path.join(SOURCE_DIR, "addon", "moddm", "render_preview.py")
 
 
 def test_fixture_strip():
     out = os.path.join(os.environ.get("MODDM_PREVIEW_DIR") or tempfile.mkdtemp(prefix="moddm_preview_"), "strip.png")
-    command = [bpy.app.binary_path, "-b", "--factory-startup", "-P", SCRIPT, "--", "--motion", FIXTURE,
-               "--out", out, "--frames", "4", "--size", "128", "--samples", "8"]
+    command = blender_command("--motion", FIXTURE, "--out", out, "--frames", "4", "--size", "128", "--samples", "8",
+                              script=SCRIPT)
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     image = bpy.data.images.load(out)

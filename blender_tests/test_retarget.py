@@ -5,10 +5,10 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import addon_utils  # noqa: E402
 import bpy  # noqa: E402
+import addon_utils  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import MODEL_DIR, Suite, have_generator, native  # noqa: E402
+from harness import MODEL_DIR, Suite, compat, have_generator, native  # noqa: E402
 from mathutils import Matrix, Vector  # noqa: E402
 
 from moddm import generation  # noqa: E402
@@ -273,9 +273,10 @@ def measure(rig, foot_contacts, measured=None):
                                         f"{per_bone[i]:.2f}" for i in np.argsort(per_bone)[::-1][:3]))
     errors, lowest = np.array(errors), np.array(lowest) / units
     signs = []
-    for curve in action.fcurves:
+    curves = compat.action_fcurves(action)
+    for curve in curves:
         if curve.data_path.endswith("rotation_quaternion") and curve.array_index == 0:
-            group = [c for c in action.fcurves if c.data_path == curve.data_path]
+            group = [c for c in curves if c.data_path == curve.data_path]
             q = np.array([[p.co[1] for p in c.keyframe_points] for c in sorted(group, key=lambda c: c.array_index)]).T
             signs.append(np.sum(q[1:] * q[:-1], -1).min())
     out = dict(rig=rig, mean=errors.mean(), p95=np.percentile(errors, 95), max=errors.max(),
@@ -371,7 +372,8 @@ def test_rigify_generated_rig():
     assert binding.followers == ["spine_fk"]
     obj = binding.object
     action = obj.animation_data.action
-    switches = {c.data_path: c.keyframe_points[0].co[1] for c in action.fcurves if c.data_path.endswith('"]')}
+    switches = {c.data_path: c.keyframe_points[0].co[1] for c in compat.action_fcurves(action)
+                if c.data_path.endswith('"]')}
     for limb in ("upper_arm_parent.L", "upper_arm_parent.R", "thigh_parent.L", "thigh_parent.R"):
         assert switches[f'pose.bones["{limb}"]["IK_FK"]'] == 1.0, switches
         assert obj.pose.bones[limb]["IK_FK"] == 1.0
@@ -476,7 +478,8 @@ def test_bone_map_override_saved_as_preset():
 
 
 def _curves(action):
-    return {(c.data_path, c.array_index): [tuple(p.co) for p in c.keyframe_points] for c in action.fcurves}
+    return {(c.data_path, c.array_index): [tuple(p.co) for p in c.keyframe_points]
+            for c in compat.action_fcurves(action)}
 
 
 def test_retarget_action():

@@ -11,15 +11,13 @@ import tempfile
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import MODEL_DIR, Suite, have_generator, native  # noqa: E402
+from harness import MODEL_DIR, Suite, compat, have_generator, native  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 from moddm import generation  # noqa: E402
 from moddm.armature import rest_heads  # noqa: E402
 from moddm.operators import binding_for  # noqa: E402
 from moddm.vrm import VrmError, read_humanoid  # noqa: E402
-
-np.bool = bool  # Blender 3.4's glTF importer uses numpy.bool, gone in numpy 1.24
 
 skeleton = native.Skeleton()
 PROMPT = "a person walks forward and waves the right hand"
@@ -173,7 +171,7 @@ def test_vrm1_picked_in_bone_map():
     joint the table lacks is kept."""
     with tempfile.TemporaryDirectory() as tmp:
         path, _ = export_vrm(tmp, "1")
-        assert bpy.ops.import_scene.gltf(filepath=path) == {'FINISHED'}
+        assert compat.import_gltf(path) == {'FINISHED'}
         obj = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
         settings = bpy.context.scene.moddm
         settings.target = obj

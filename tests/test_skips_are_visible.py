@@ -41,7 +41,8 @@ def test_pytest_run_without_skips_passes_and_a_failure_still_fails(tmp_path):
         """) == 1
 
 
-def test_blender_harness_with_a_skip_exits_77(tmp_path):
+def _harness_run(tmp_path, calls):
+    """A Blender harness suite with one passing test and `calls` on a second one, run in Blender."""
     blender = shutil.which("blender")
     if not blender:
         pytest.skip("no blender on PATH")
@@ -52,14 +53,25 @@ def test_blender_harness_with_a_skip_exits_77(tmp_path):
         import harness
         def test_runs():
             pass
-        def test_needs_a_model():
+        def test_other():
             pass
-        suite = harness.Suite("skips")
+        suite = harness.Suite("suite")
         suite.run(test_runs)
-        suite.skip(test_needs_a_model, "no trained model")
+        {calls}
         suite.finish()
         """))
-    result = subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(script)],
-                            capture_output=True, text=True, timeout=300)
+    return subprocess.run([blender, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(script)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_blender_harness_with_a_skip_exits_77(tmp_path):
+    result = _harness_run(tmp_path, 'suite.skip(test_other, "no trained model")')
     assert result.returncode == SKIPPED, result.stdout[-2000:] + result.stderr[-2000:]
-    assert "skips: 1 passed, 0 failed, 1 skipped" in result.stdout
+    assert "suite: 1 passed, 0 failed, 1 skipped" in result.stdout
+
+
+def test_blender_harness_test_that_does_not_apply_passes_and_says_why(tmp_path):
+    result = _harness_run(tmp_path, 'suite.does_not_apply(test_other, "not in this release")')
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert "N/A  test_other: not in this release" in result.stdout
+    assert "suite: 1 passed, 0 failed, 0 skipped, 1 not applicable to Blender " in result.stdout

@@ -3,6 +3,7 @@ import os
 
 import bpy
 
+from .compat import gltf_animation_options
 from .native import ModdmError
 
 FORMATS = ("bvh", "fbx", "glb", "blend")
@@ -65,8 +66,9 @@ def export(context, armature, path, file_format, fps):
     elif file_format == "glb":
         result = bpy.ops.export_scene.gltf(filepath=path, export_format='GLB', use_selection=True,
                                            export_animations=True, export_frame_range=True,
-                                           export_force_sampling=True, export_nla_strips=False,
-                                           export_anim_single_armature=False)
+                                           export_force_sampling=True, export_anim_single_armature=False,
+                                           # a key per motion frame, as in 3.4 (4.x drops repeated keys by default)
+                                           export_optimize_animation_size=False, **gltf_animation_options())
     else:
         result = bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
     if 'FINISHED' not in result or not os.path.isfile(path):

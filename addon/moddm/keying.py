@@ -3,11 +3,10 @@ import bpy
 import numpy as np
 
 from . import native
+from .compat import SLOTTED_ACTIONS, assign_action
 from .native import ModdmError
 
 _LINEAR = 1  # index of 'LINEAR' in the keyframe interpolation enum (CONSTANT, LINEAR, BEZIER, ...)
-# 4.4 introduced slotted (layered) actions; 5.0 removed action.fcurves.
-SLOTTED_ACTIONS = bpy.app.version >= (4, 4, 0)
 
 
 def resample(joints, source_fps, target_fps):
@@ -68,14 +67,12 @@ def new_action(obj, name):
                 groups[group] = channelbag.groups.new(group)
             curve.group = groups[group]
             return curve
-        data.action = action
-        data.action_slot = slot
     else:
         action.id_root = 'OBJECT'
 
         def new_fcurve(path, index, group):
             return action.fcurves.new(path, index=index, action_group=group)
-        data.action = action
+    assign_action(data, action)
     return action, new_fcurve
 
 

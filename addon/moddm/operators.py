@@ -4,12 +4,12 @@ import os
 import time
 
 import bpy
-import numpy
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Vector
 
 from . import editing, generation, job, keying, native, preferences, properties, readback
 from .armature import create_reference_armature
+from .compat import assign_action, import_gltf
 from .native import ModdmError
 from .retarget import RigBinding, find_mapping, presets, read_preset, vrm_overrides
 from .vrm import VrmError, read_humanoid
@@ -63,9 +63,7 @@ def _key_all(context, binding, request, motions, foot_contacts, match_scene_fps)
 
 def _assign_first(binding, actions):
     # Each variation assigned in turn; the first one stays on the rig, the rest are kept by fake users.
-    binding.object.animation_data.action = actions[0]
-    if keying.SLOTTED_ACTIONS:
-        binding.object.animation_data.action_slot = actions[0].slots[0]
+    assign_action(binding.object.animation_data, actions[0])
     return actions
 
 
@@ -490,10 +488,8 @@ class MODDM_OT_import_vrm(bpy.types.Operator, _VrmFile):
     def execute(self, context):
         def run():
             humanoid = _humanoid(self.filepath)  # a file that is no VRM is refused before anything is imported
-            if not hasattr(numpy, "bool"):  # Blender 3.4's glTF importer uses numpy.bool, gone in numpy 1.24
-                numpy.bool = bool
             before = set(bpy.data.objects)
-            if bpy.ops.import_scene.gltf(filepath=self.filepath) != {'FINISHED'}:
+            if import_gltf(self.filepath) != {'FINISHED'}:
                 raise ModdmError(f"Blender's glTF importer could not import '{self.filepath}'")
             armatures = [obj for obj in bpy.data.objects if obj not in before and obj.type == 'ARMATURE']
             if not armatures:

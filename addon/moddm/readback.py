@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import keying
+from .compat import action_slot, assign_action
 from .native import H3D_TO_BLENDER, ModdmError, to_h3d
 
 
@@ -37,20 +38,16 @@ def current_action(obj):
 def _assign(obj, action):
     """Put `action` on obj; returns what to give _restore afterwards."""
     data = obj.animation_data or obj.animation_data_create()
-    saved = (data.action, getattr(data, "action_slot", None) if keying.SLOTTED_ACTIONS else None)
+    saved = (data.action, action_slot(data))
     if data.action != action:
-        data.action = action
-        if keying.SLOTTED_ACTIONS and len(action.slots):
-            data.action_slot = action.slots[0]
+        assign_action(data, action)
     return saved
 
 
 def _restore(obj, saved):
     data = obj.animation_data
-    if data.action != saved[0]:
-        data.action = saved[0]
-    if keying.SLOTTED_ACTIONS and saved[1] is not None and data.action_slot != saved[1]:
-        data.action_slot = saved[1]
+    if (data.action, action_slot(data)) != saved:
+        assign_action(data, *saved)
 
 
 def _pose_joints(obj, binding, order):

@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 from . import generation, keying, native  # noqa: E402
+from .compat import node_tree, world_background  # noqa: E402
 from .armature import create_reference_armature  # noqa: E402
 from .native import ModdmError  # noqa: E402
 from .retarget import RigBinding  # noqa: E402
@@ -41,8 +42,7 @@ def load_joints(args):
 
 def _material(name, colour, roughness=0.6):
     material = bpy.data.materials.new(name)
-    material.use_nodes = True
-    shader = material.node_tree.nodes["Principled BSDF"]
+    shader = node_tree(material).nodes["Principled BSDF"]
     shader.inputs["Base Color"].default_value = (*colour, 1.0)
     shader.inputs["Roughness"].default_value = roughness
     return material
@@ -75,9 +75,9 @@ def build_scene(joints, size, samples):
     sun.rotation_euler = (0.7, 0.2, 0.6)
     scene.collection.objects.link(sun)
     world = bpy.data.worlds.new("world")
-    world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.55, 0.62, 0.72, 1.0)
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.8
+    background = world_background(world)
+    background.inputs["Color"].default_value = (0.55, 0.62, 0.72, 1.0)
+    background.inputs["Strength"].default_value = 0.8
     scene.world = world
     camera = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
     camera.data.lens = 35
