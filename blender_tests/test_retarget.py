@@ -533,7 +533,7 @@ def test_unmappable_rig_message():
     bpy.ops.object.mode_set(mode='OBJECT')
     message = refusal(obj, "a rig without legs must be refused")
     assert "found no hips bone with two legs" in message and "missing: pelvis" in message
-    assert "moddm panel" in message and "Bone names" in message
+    assert "moddm panel" in message and "Rig preset" in message
 
 
 suite = Suite("test_retarget")

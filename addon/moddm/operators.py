@@ -16,7 +16,7 @@ from .vrm import VrmError, read_humanoid
 
 
 def panel_preset(settings):
-    """The panel's 'Bone names' choice: a preset id, or the user's file read and validated."""
+    """The panel's 'Rig preset' choice: a preset id, or the user's file read and validated."""
     return read_preset(bpy.path.abspath(settings.user_preset)) if settings.rig_preset == 'USER' else settings.rig_preset
 
 
@@ -527,7 +527,7 @@ class MODDM_OT_save_rig_preset(bpy.types.Operator, ExportHelper):
                 f.write(text + "\n")
             read_preset(self.filepath)  # what the panel will read back
             settings.user_preset, settings.rig_preset = self.filepath, 'USER'
-            return f"saved {len(binding.mapping)} joints to {self.filepath}; 'Bone names' now uses it"
+            return f"saved {len(binding.mapping)} joints to {self.filepath}; 'Rig preset' now uses it"
         return _report_errors(self, run)
 
 

@@ -70,7 +70,7 @@ class MODDM_PG_settings(bpy.types.PropertyGroup):
     seed: IntProperty(name="Seed", description="Random seed", default=0, min=0)
     target: PointerProperty(name="Armature", type=bpy.types.Object, poll=_is_armature,
                             description="Rig to key; empty: the active object")
-    rig_preset: EnumProperty(name="Bone names", items=_rig_presets,
+    rig_preset: EnumProperty(name="Rig preset", items=_rig_presets,
                              description="How the rig's bones map onto the skeleton's joints")
     user_preset: StringProperty(name="Preset file", subtype='FILE_PATH',
                                 description="Your own rig preset (.json, the schema of native/data/presets/README.md)")

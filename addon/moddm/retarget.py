@@ -262,7 +262,7 @@ class RigBinding:
             self.mapping = {k: b for k, b in self.mapping.items() if b != bone or k == j}
             self.mapping[j] = bone
         self.unmapped = [joint for j, joint in enumerate(skeleton.joint_names) if j not in self.mapping]
-        fix = ("In the moddm panel, set 'Bone names' to the rig's naming (Mixamo, Rigify, Unreal, VRM, ...) or pick "
+        fix = ("In the moddm panel, set 'Rig preset' to the rig's naming (Mixamo, Rigify, Unreal, VRM, ...) or pick "
                "the missing bones under 'Bone map', or set 'By shape' after parenting the thighs and the lowest "
                "spine bone to the hips bone")
         if 0 not in self.mapping or len(self.mapping) < 8:
@@ -275,7 +275,7 @@ class RigBinding:
                      if f["bone"] in obj.data.bones and skeleton.joint_names.index(f["turns_with"]) in self.mapping}
         driven = [name for name in list(self.mapping.values()) + list(followers) if not free(name)]
         if driven:
-            hint = (" Choose 'Rigify (generated rig)' under 'Bone names' to key its FK controls instead"
+            hint = (" Choose 'Rigify (generated rig)' under 'Rig preset' to key its FK controls instead"
                     if "torso" in obj.data.bones and "DEF-spine" in obj.data.bones else
                     " Generate onto a rig whose mapped bones are free, or a copy with those constraints removed")
             raise ModdmError(
