@@ -12,7 +12,7 @@ bl_info = {
 
 import bpy
 
-from . import job, operators, panel, preferences, properties
+from . import job, native, operators, panel, preferences, properties
 
 _modules = (properties, preferences, operators, panel)
 
@@ -23,6 +23,11 @@ def register():
             bpy.utils.register_class(cls)
     properties.register()
     job.register()
+    # The add-on stays enabled without its compiled core (say LibTorch is missing), saying what to install; the
+    # preferences show it too, and every operator reports it.
+    problem = native.load_problem()
+    if problem:
+        print(f"moddm: {problem}")
 
 
 def unregister():

@@ -1,20 +1,58 @@
 """The compiled core (_moddm) and the skeleton it defines; nothing here re-implements it."""
+import glob
+import os
+import sys
+
 import numpy as np
+
+_HERE = os.path.dirname(os.path.abspath(__file__))
+# The extension package carries the skeleton presets and phrase tables in data/ (scripts/build_extension.sh); from
+# the source tree the module finds native/data by itself.
+if os.path.isdir(os.path.join(_HERE, "data")):
+    os.environ.setdefault("MODDM_DATA_DIR", os.path.join(_HERE, "data"))
+    os.environ.setdefault("MODDM_PHRASES_DIR", os.path.join(_HERE, "data", "phrases"))
+
+# What the module links that a Blender install lacks: Debian's LibTorch (its package pulls in the rest).
+LIBTORCH_PACKAGE = "libtorch1.13"
 
 
 class ModdmError(RuntimeError):
     """Bad input or a missing piece, explained to the user (the operators report it, batch prints it)."""
 
 
+def _import_problem(error):
+    """What to do about an ImportError of _moddm, in words."""
+    text = str(error)
+    if "libtorch" in text or "libc10" in text:
+        return (f"moddm needs LibTorch, which is not installed ({text}). On Debian 12 (x86-64) run "
+                f"`sudo apt-get install {LIBTORCH_PACKAGE}` (add libopenblas0-pthread: generation is about 20x "
+                "faster with it) and restart Blender.")
+    python = f"{sys.version_info.major}.{sys.version_info.minor}"
+    built = sorted(os.path.basename(path) for path in glob.glob(os.path.join(_HERE, "_moddm*.so")))
+    if not any(f"cpython-{python.replace('.', '')}-" in name for name in built):
+        return (f"The compiled module _moddm is not built for this Blender's Python {python} (found: "
+                f"{', '.join(built) or 'none'}). Build it with scripts/build.sh, which makes it for CPython 3.11 "
+                "(Blender 3.4-5.0) and 3.13 (Blender 5.1 and later), then reinstall the add-on.")
+    return (f"The compiled module _moddm could not be loaded ({text}). Build it with "
+            "`cmake --build <build dir> --target _moddm` (it is placed in addon/moddm/), "
+            "then reinstall with scripts/install_addon.sh.")
+
+
 def module():
     try:
         from . import _moddm
     except ImportError as error:
-        raise ModdmError(
-            f"The compiled module _moddm could not be loaded ({error}). Build it with "
-            "`cmake --build <build dir> --target _moddm` (it is placed in addon/moddm/), "
-            "then reinstall with scripts/install_addon.sh.") from None
+        raise ModdmError(_import_problem(error)) from None
     return _moddm
+
+
+def load_problem():
+    """None when the compiled module loads, else what to do about it."""
+    try:
+        module()
+    except ModdmError as error:
+        return str(error)
+    return None
 
 
 def require(name):

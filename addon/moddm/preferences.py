@@ -3,6 +3,7 @@ import bpy
 from bpy.props import StringProperty
 
 from .generation import default_model_dir
+from .native import load_problem
 
 
 class MODDM_AP_preferences(bpy.types.AddonPreferences):
@@ -12,6 +13,9 @@ class MODDM_AP_preferences(bpy.types.AddonPreferences):
                               description="Folder with the trained model; empty: the model shipped with the add-on")
 
     def draw(self, _context):
+        problem = load_problem()
+        if problem:
+            self.layout.label(text=problem, icon='ERROR')
         self.layout.prop(self, "model_dir")
         if not self.model_dir:
             self.layout.label(text=f"Using {default_model_dir()}")
