@@ -2,13 +2,16 @@
 rotation, Unreal names in Z-up centimetres, Rigify metarig names in an A-pose, game-style names no preset knows.
 Checks bone directions against the generated joints, planted feet on the rig's own floor, no flips."""
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import addon_utils  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import MODEL_DIR, Suite, compat, have_generator, native  # noqa: E402
+from harness import MODEL_DIR, Suite, compat, have_generator, native, reset  # noqa: E402
 from mathutils import Matrix, Vector  # noqa: E402
 
 from moddm import generation  # noqa: E402
@@ -16,6 +19,7 @@ from moddm.retarget import RigBinding  # noqa: E402
 
 skeleton = native.Skeleton()
 PROMPT = "a person walks forward and waves the right hand"
+REFERENCE_BLENDER = shutil.which("blender")  # Debian's 3.4.1
 J = {name: j for j, name in enumerate(skeleton.joint_names)}
 
 # A humanoid in metres, Blender world axes (Z up, facing -Y), standing on z = 0: joint heads plus the points the
@@ -198,6 +202,46 @@ def generated():
         request = generation.Request(PROMPT, seconds=6.0, steps=10, seed=1)
         _features["walk"] = generation.generate(request, MODEL_DIR)[0]
     return _features["walk"]
+
+
+def keyed_joints():
+    """{rig: world positions (frames, mapped joints, 3) in metres} of the generated walk keyed, with the foot cleanup,
+    onto the reference armature, the Mixamo-named and the Unreal-named rig."""
+    from moddm.armature import create_reference_armature
+    builders = {"reference": lambda: create_reference_armature(bpy.context, mannequin=False),
+                "mixamo": RIGS["mixamo"], "unreal": RIGS["unreal"]}
+    out = {}
+    for rig, build in builders.items():
+        reset()
+        binding = RigBinding(build())
+        generation.apply_features(bpy.context.scene, binding, generated(), PROMPT, True)
+        names = [binding.mapping[j] for j in sorted(binding.mapping)]
+        scene = bpy.context.scene
+        frames = []
+        for frame in range(scene.frame_start, scene.frame_end + 1):
+            scene.frame_set(frame)
+            frames.append(pose_points(binding.object, names)[0::2])  # the heads
+        out[rig] = np.array(frames) / (100.0 if rig == "unreal" else 1.0)  # RIGS: the Unreal rig is in centimetres
+    return out
+
+
+def test_same_motion_as_blender_3_4():
+    """This release keys the same joints as Debian's Blender 3.4.1, which the add-on was first made on, for the
+    same prompt and seed: 3.4.1 runs this file with --record and writes its own."""
+    here = keyed_joints()
+    with tempfile.TemporaryDirectory() as folder:
+        path = os.path.join(folder, "joints.npz")
+        result = subprocess.run([REFERENCE_BLENDER, "-b", "--factory-startup", "--python-exit-code", "1", "-P",
+                                 os.path.abspath(__file__), "--", "--record", path],
+                                # os.environ as the process started: bpy sets its own OCIO config in the C one
+                                capture_output=True, text=True, timeout=600, env=dict(os.environ))
+        assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+        reference = dict(np.load(path))
+    for rig, joints in here.items():
+        error = np.linalg.norm(joints - reference[rig], axis=-1).max()
+        print(f"  {rig}: {joints.shape[0]} frames, {joints.shape[1]} joints, largest difference from 3.4.1 "
+              f"{error * 1000:.4f} mm")
+        assert error < 0.001, (rig, error)
 
 
 def foot_bones(obj, bone):
@@ -536,6 +580,10 @@ def test_unmappable_rig_message():
     assert "moddm panel" in message and "Rig preset" in message
 
 
+if "--record" in sys.argv:  # test_same_motion_as_blender_3_4, in Blender 3.4.1
+    np.savez(sys.argv[sys.argv.index("--record") + 1], **keyed_joints())
+    sys.exit(0)
+
 suite = Suite("test_retarget")
 suite.run(test_unmappable_rig_message)
 suite.run(test_shape_maps_known_rigs_too)
@@ -543,8 +591,13 @@ suite.run(test_presets_from_the_module)
 suite.run(test_user_preset_validated)
 suite.run(test_bone_map_override_saved_as_preset)
 for test in (test_vrm_names, test_retarget_action, test_mixamo_scaled_rotated, test_unreal_centimetres, test_metarig_a_pose, test_cleanup_keeps_limbs,
-             test_game_rig_mapped_by_shape, test_rigify_metarig, test_rigify_generated_rig):
-    if have_generator():
+             test_game_rig_mapped_by_shape, test_rigify_metarig, test_rigify_generated_rig,
+             test_same_motion_as_blender_3_4):
+    if test is test_same_motion_as_blender_3_4 and bpy.app.version[:2] == (3, 4):
+        suite.does_not_apply(test, "this is the release the others are compared with")
+    elif test is test_same_motion_as_blender_3_4 and not REFERENCE_BLENDER:
+        suite.skip(test, "needs Debian's Blender 3.4.1 on PATH to compare with")
+    elif have_generator():
         suite.run(test)
     else:
         suite.skip(test, f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")
