@@ -29,15 +29,52 @@ def have_generator():
     return hasattr(native.module(), "Generator") and os.path.isdir(MODEL_DIR)
 
 
+def end_process(code):
+    """Exit with `code`. bpy 4.5 as a module can hang for ever in its C++ exit handlers (the state of its
+    file-closing thread is destroyed while the thread waits on it), so under the module the process ends without
+    them, its output flushed; in a Blender binary sys.exit is the script's exit code."""
+    if bpy.app.binary_path:
+        sys.exit(code)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+# How blender_command runs a script (or, after -c, Python text) under the bpy module: as __main__, then out the
+# way end_process goes, which a script of the add-on's (batch.py) does not know about.
+_MODULE_RUNNER = """import os, runpy, sys, traceback
+what, source = sys.argv[1:3]
+sys.argv = [source] + sys.argv[3:]
+try:
+    if what == "-c":
+        import bpy
+        exec(compile(source, "<expr>", "exec"), {"__name__": "__main__"})
+    else:
+        runpy.run_path(source, run_name="__main__")
+    code = 0
+except SystemExit as stop:
+    if stop.code is None or isinstance(stop.code, int):
+        code = stop.code or 0
+    else:
+        print(stop.code, file=sys.stderr)
+        code = 1
+except BaseException:
+    traceback.print_exc()
+    code = 1
+sys.stdout.flush()
+sys.stderr.flush()
+os._exit(code)
+"""
+
+
 def blender_command(*args, script=None, expr=None):
     """The command that runs `script` (or the Python `expr`) in a new headless Blender of the same release as this
     one, with `args` after `--`. Under the bpy module there is no binary (bpy.app.binary_path is empty): the same
-    Python interpreter runs it then, the script importing bpy as the tests do."""
+    Python interpreter runs it then, importing bpy as the tests do."""
     if bpy.app.binary_path:
         run = ["-P", script] if script else ["--python-expr", expr]
         return [bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1", *run, "--", *args]
-    run = [script] if script else ["-c", "import bpy\n" + expr]
-    return [sys.executable, *run, "--", *args]
+    return [sys.executable, "-c", _MODULE_RUNNER, *(["-P", script] if script else ["-c", expr]), "--", *args]
 
 
 def fixture_features():
@@ -155,4 +192,4 @@ class Suite:
         print(f"{self.name}: {self.passed} passed, {self.failed} failed, {self.skipped} skipped"
               + (f", {self.not_applicable} not applicable to Blender {bpy.app.version_string}"
                  if self.not_applicable else ""))
-        sys.exit(1 if self.failed else SKIP_EXIT_CODE if self.skipped else 0)
+        end_process(1 if self.failed else SKIP_EXIT_CODE if self.skipped else 0)

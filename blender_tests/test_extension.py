@@ -14,7 +14,7 @@ import bpy  # noqa: E402
 from harness import SOURCE_DIR, Suite, blender_command  # noqa: E402
 
 EXTENSIONS = bpy.app.version >= (4, 2, 0)
-# The zip (25 MB) and the user directories it is installed into, removed when the suite ends.
+# The zip (25 MB) and the user directories it is installed into, removed before the suite ends.
 WORK = tempfile.TemporaryDirectory(prefix="moddm_extension_test_")
 _built = []
 
@@ -100,4 +100,5 @@ for test in (test_validator, test_install_enable_generate):
     else:
         suite.does_not_apply(test, "extensions came with Blender 4.2; this release installs the add-on through its "
                                    "bl_info (test_install)")
+WORK.cleanup()
 suite.finish()
