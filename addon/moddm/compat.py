@@ -5,7 +5,8 @@ import numpy
 
 # 4.4 introduced slotted (layered) actions; 5.0 removed Action.fcurves, Action.groups and Action.id_root.
 SLOTTED_ACTIONS = bpy.app.version >= (4, 4, 0)
-# 5.0 always uses nodes for materials and worlds, deprecating their use_nodes switch.
+# 5.0 always uses nodes for materials and worlds, deprecating their use_nodes switch (new ones still get the
+# default Principled BSDF and Background nodes in 5.0.1 and 5.2.6).
 ALWAYS_NODES = bpy.app.version >= (5, 0, 0)
 
 
@@ -34,17 +35,6 @@ def node_tree(owner):
     if not ALWAYS_NODES:
         owner.use_nodes = True
     return owner.node_tree
-
-
-def world_background(world):
-    """The Background node of a world's tree, made (with its World Output) where the tree starts empty (5.0)."""
-    tree = node_tree(world)
-    background = tree.nodes.get("Background")
-    if background is None:
-        background = tree.nodes.new("ShaderNodeBackground")
-        output = tree.nodes.new("ShaderNodeOutputWorld")
-        tree.links.new(background.outputs["Background"], output.inputs["Surface"])
-    return background
 
 
 def import_gltf(filepath):

@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 from . import generation, keying, native  # noqa: E402
-from .compat import node_tree, world_background  # noqa: E402
+from .compat import node_tree  # noqa: E402
 from .armature import create_reference_armature  # noqa: E402
 from .native import ModdmError  # noqa: E402
 from .retarget import RigBinding  # noqa: E402
@@ -75,7 +75,7 @@ def build_scene(joints, size, samples):
     sun.rotation_euler = (0.7, 0.2, 0.6)
     scene.collection.objects.link(sun)
     world = bpy.data.worlds.new("world")
-    background = world_background(world)
+    background = node_tree(world).nodes["Background"]
     background.inputs["Color"].default_value = (0.55, 0.62, 0.72, 1.0)
     background.inputs["Strength"].default_value = 0.8
     scene.world = world
