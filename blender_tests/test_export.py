@@ -10,7 +10,7 @@ import tempfile
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import Suite, fixture_features, native, reset, world_heads  # noqa: E402
+from harness import Suite, compat, fixture_features, native, reset, world_heads  # noqa: E402
 
 from moddm import generation  # noqa: E402
 from moddm.armature import create_reference_armature  # noqa: E402
@@ -89,7 +89,7 @@ def _glb_json(path):
         return json.loads(f.read(length))
 
 
-def test_glb_timing():
+def test_glb_timing_and_round_trip():
     obj, joints = keyed_fixture()
     path = export(bpy.context, obj, os.path.join(folder, "walk.glb"), "glb", skeleton.fps)
     gltf = _glb_json(path)
@@ -101,6 +101,14 @@ def test_glb_timing():
     assert times == {(round(1 / skeleton.fps, 4), round(len(joints) / skeleton.fps, 4))}, times
     assert counts == {len(joints)}, counts
     assert {n["name"] for n in gltf["nodes"]} >= set(skeleton.joint_names)
+    reset()
+    bpy.context.scene.render.fps = 20
+    assert compat.import_gltf(path) == {'FINISHED'}
+    imported = [o for o in bpy.context.scene.objects if o.type == 'ARMATURE'][0]
+    heads = imported_heads(imported, range(1, len(joints) + 1))
+    error = np.linalg.norm(heads - native.to_blender(joints), axis=-1)
+    print(f"  glb: max joint error {error.max() * 1000:.3f} mm")
+    assert error.max() < TOLERANCE
 
 
 def test_blend_and_bad_export():
@@ -118,6 +126,6 @@ def test_blend_and_bad_export():
 
 
 suite = Suite("test_export")
-for test in (test_bvh_round_trip, test_fbx_round_trip, test_glb_timing, test_blend_and_bad_export):
+for test in (test_bvh_round_trip, test_fbx_round_trip, test_glb_timing_and_round_trip, test_blend_and_bad_export):
     suite.run(test)
 suite.finish()
