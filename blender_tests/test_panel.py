@@ -11,7 +11,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import blf  # noqa: E402
-from harness import MODEL_DIR, PREFERENCES as preferences, SOURCE_DIR, Suite, have_generator  # noqa: E402
+from harness import MODEL_DIR, SOURCE_DIR, Suite, have_generator  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 from moddm import generation, job, panel  # noqa: E402
