@@ -1,10 +1,12 @@
-"""Shared set-up for the Blender tests: the add-on from the source tree, the fixture, a tiny test runner."""
+"""Shared set-up for the Blender tests: the add-on from the source tree, the fixture, a tiny test runner. A test
+runs the same in a Blender binary (`blender -b --factory-startup --python-exit-code 1 -P test.py`) and under the bpy
+module (`python test.py` in a venv with PyPI's bpy), as blender_tests/CMakeLists.txt registers it."""
 import os
 import sys
 import traceback
 
-import addon_utils
-import bpy
+import bpy  # first: under the bpy module, importing it is what puts addon_utils on sys.path
+import addon_utils  # noqa: E402
 import numpy as np
 from mathutils import Matrix, Vector
 
@@ -13,7 +15,11 @@ FIXTURE = os.path.join(SOURCE_DIR, "..", "shared", "fixtures", "humanml3d", "012
 sys.path.insert(0, os.path.join(SOURCE_DIR, "addon"))
 
 addon_utils.enable("moddm", default_set=True)
-from moddm import generation, native  # noqa: E402,F401  (re-exported to the tests)
+import moddm  # noqa: E402
+from moddm import compat, generation, native  # noqa: E402,F401  (re-exported to the tests)
+
+# The add-on's preferences: keyed by its package, "moddm" here, bl_ext.<repository>.moddm when an extension.
+PREFERENCES = bpy.context.preferences.addons[moddm.__name__].preferences
 
 # A trained model: MODDM_MODEL_DIR, else the one the add-on ships with (tests that need it skip without it).
 MODEL_DIR = os.environ.get("MODDM_MODEL_DIR") or generation.default_model_dir()
@@ -21,6 +27,54 @@ MODEL_DIR = os.environ.get("MODDM_MODEL_DIR") or generation.default_model_dir()
 
 def have_generator():
     return hasattr(native.module(), "Generator") and os.path.isdir(MODEL_DIR)
+
+
+def end_process(code):
+    """Exit with `code`. bpy 4.5 as a module can hang for ever in its C++ exit handlers (the state of its
+    file-closing thread is destroyed while the thread waits on it), so under the module the process ends without
+    them, its output flushed; in a Blender binary sys.exit is the script's exit code."""
+    if bpy.app.binary_path:
+        sys.exit(code)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+# How blender_command runs a script (or, after -c, Python text) under the bpy module: as __main__, then out the
+# way end_process goes, which a script of the add-on's (batch.py) does not know about.
+_MODULE_RUNNER = """import os, runpy, sys, traceback
+what, source = sys.argv[1:3]
+sys.argv = [source] + sys.argv[3:]
+try:
+    if what == "-c":
+        import bpy
+        exec(compile(source, "<expr>", "exec"), {"__name__": "__main__"})
+    else:
+        runpy.run_path(source, run_name="__main__")
+    code = 0
+except SystemExit as stop:
+    if stop.code is None or isinstance(stop.code, int):
+        code = stop.code or 0
+    else:
+        print(stop.code, file=sys.stderr)
+        code = 1
+except BaseException:
+    traceback.print_exc()
+    code = 1
+sys.stdout.flush()
+sys.stderr.flush()
+os._exit(code)
+"""
+
+
+def blender_command(*args, script=None, expr=None):
+    """The command that runs `script` (or the Python `expr`) in a new headless Blender of the same release as this
+    one, with `args` after `--`. Under the bpy module there is no binary (bpy.app.binary_path is empty): the same
+    Python interpreter runs it then, importing bpy as the tests do."""
+    if bpy.app.binary_path:
+        run = ["-P", script] if script else ["--python-expr", expr]
+        return [bpy.app.binary_path, "-b", "--factory-startup", "--python-exit-code", "1", *run, "--", *args]
+    return [sys.executable, "-c", _MODULE_RUNNER, *(["-P", script] if script else ["-c", expr]), "--", *args]
 
 
 def fixture_features():
@@ -105,7 +159,7 @@ SKIP_EXIT_CODE = 77  # blender_tests/CMakeLists.txt gives ctest the same SKIP_RE
 
 class Suite:
     def __init__(self, name):
-        self.name, self.passed, self.failed, self.skipped = name, 0, 0, 0
+        self.name, self.passed, self.failed, self.skipped, self.not_applicable = name, 0, 0, 0, 0
 
     def run(self, test):
         only = os.environ.get("MODDM_TEST_ONLY")  # comma-separated test names, to run a few while iterating
@@ -126,8 +180,16 @@ class Suite:
         self.skipped += 1
         print(f"SKIP {test.__name__}: {reason}")
 
+    def does_not_apply(self, test, reason):
+        """A test of something this Blender release does not have (extensions before 4.2): said with the reason,
+        and the suite still passes. A skip, by contrast, is something missing that the run should have had."""
+        self.not_applicable += 1
+        print(f"N/A  {test.__name__}: {reason}")
+
     def finish(self):
         """Exits 1 on a failure; SKIP_EXIT_CODE when a test was skipped, so that ctest reports the suite as skipped
         (and scripts/test.sh fails) rather than as passed."""
-        print(f"{self.name}: {self.passed} passed, {self.failed} failed, {self.skipped} skipped")
-        sys.exit(1 if self.failed else SKIP_EXIT_CODE if self.skipped else 0)
+        print(f"{self.name}: {self.passed} passed, {self.failed} failed, {self.skipped} skipped"
+              + (f", {self.not_applicable} not applicable to Blender {bpy.app.version_string}"
+                 if self.not_applicable else ""))
+        end_process(1 if self.failed else SKIP_EXIT_CODE if self.skipped else 0)
