@@ -31,12 +31,16 @@ base_python() {
   echo "$python"
 }
 
-# pip install from the cache only, downloading into it first what it lacks.
+# pip install from the cache only, downloading into it first what it lacks: cached_install PYTHON [pip install
+# options] -- PACKAGES.
 cached_install() {
-  local python="$1"; shift
-  if ! "$python" -m pip install -q --no-index --find-links "$wheels" "$@" 2>/dev/null; then
+  local python="$1" options=()
+  shift
+  while [ "$1" != -- ]; do options+=("$1"); shift; done
+  shift
+  if ! "$python" -m pip install -q --no-index --find-links "$wheels" "${options[@]}" "$@" 2>/dev/null; then
     "$python" -m pip download -q -d "$wheels" "$@" >&2 || return 1
-    "$python" -m pip install -q --no-index --find-links "$wheels" "$@" >&2
+    "$python" -m pip install -q --no-index --find-links "$wheels" "${options[@]}" "$@" >&2
   fi
 }
 
@@ -44,7 +48,7 @@ pybind11_dir="$cache/pybind11-$PYBIND11"
 if [ ! -f "$pybind11_dir/.done" ]; then
   echo "python_envs: pybind11 $PYBIND11 -> $pybind11_dir" >&2
   rm -rf "$pybind11_dir"
-  cached_install "$(base_python 3.11.7)" --target "$pybind11_dir" "pybind11==$PYBIND11"
+  cached_install "$(base_python 3.11.7)" --target "$pybind11_dir" -- "pybind11==$PYBIND11"
   touch "$pybind11_dir/.done"
 fi
 
@@ -59,7 +63,7 @@ for entry in "${ENVS[@]}"; do
     rm -rf "$venv"
     "$(base_python "$version")" -m venv "$venv"
     # shellcheck disable=SC2086  # one word per package
-    if ! cached_install "$venv/bin/python" $packages; then
+    if ! cached_install "$venv/bin/python" -- $packages; then
       rm -rf "$venv"
       echo "python_envs: PyPI does not serve $packages for CPython $version; the matrix runs without $name" >&2
       continue
