@@ -2,8 +2,8 @@
 # skipped: pytest_3.11_<file> under Python3_EXECUTABLE (Debian's, NumPy 1) and pytest_3.13_<file> under
 # MODDM_SECOND_PYTHON (the bpy 5.2 venv, NumPy 2), each importing the _moddm built for it.
 file(GLOB PYTEST_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.py)
-# What only Debian's Python has: PyTorch (the twin reference) and Dask.
-set(SYSTEM_PYTHON_ONLY test_twin test_dask_batch)
+# What only Debian's Python has: PyTorch (the twin and sentence-encoder references) and Dask.
+set(SYSTEM_PYTHON_ONLY test_twin test_dask_batch test_sentence_encoder)
 
 function(add_pytests python version skip)
   foreach(test_file ${PYTEST_FILES})

@@ -11,6 +11,7 @@ import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODEL = os.path.join(ROOT, "models", "default")
+TEXT_ENCODER = os.environ.get("MODDM_TEXT_ENCODER") or os.path.join(ROOT, "models", "text_encoder")
 
 # Array functions the other module test files exercise: name -> "file::test".
 COVERED_ELSEWHERE = {
@@ -28,7 +29,8 @@ COVERED_ELSEWHERE = {
     "Dataset.mean": "test_dataset_module.py::test_reads_a_split_in_order_with_features_joints_captions_and_sources",
     "Dataset.std": "test_dataset_module.py::test_reads_a_split_in_order_with_features_joints_captions_and_sources",
 }
-CALLED_HERE = {"pin_feet", "splice_motion", "read_motion_features", "Rig.pose", "Rig.solve_rest", "Generator.joints"}
+CALLED_HERE = {"pin_feet", "splice_motion", "read_motion_features", "Rig.pose", "Rig.solve_rest", "Generator.joints",
+               "SentenceEncoder.encode", "SentenceEncoder.token_features"}
 
 
 def array_functions(module):
@@ -52,7 +54,7 @@ def test_every_array_function_is_covered(moddm_native):
     found = array_functions(moddm_native)
     assert found == set(COVERED_ELSEWHERE) | CALLED_HERE, (
         f"not covered: {sorted(found - set(COVERED_ELSEWHERE) - CALLED_HERE)}; "
-        f"no longer array functions: {sorted(set(COVERED_ELSEWHERE) | CALLED_HERE - found)}")
+        f"no longer array functions: {sorted((set(COVERED_ELSEWHERE) | CALLED_HERE) - found)}")
     for name, where in COVERED_ELSEWHERE.items():
         path, test = where.split("::")
         with open(os.path.join(ROOT, "tests", path)) as f:
@@ -109,3 +111,14 @@ def test_generator_joints(moddm_native):
     joints = generator.joints(features)
     assert joints.shape == (len(features), 22, 3) and joints.dtype == np.float32
     np.testing.assert_allclose(joints, moddm_native.features_to_joints(features), atol=1e-5)
+
+
+def test_sentence_encoder(moddm_native):
+    if not os.path.exists(os.path.join(TEXT_ENCODER, "sentence_encoder.json")):
+        pytest.skip(f"no sentence encoder at {TEXT_ENCODER}: run scripts/fetch_text_encoder.py")
+    encoder = moddm_native.SentenceEncoder(TEXT_ENCODER)
+    embeddings = encoder.encode(["a person walks forward", "someone waves"])
+    assert embeddings.shape == (2, 384) and embeddings.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(embeddings, axis=1), 1.0, atol=1e-5)
+    features = encoder.token_features("a person walks forward")
+    assert features.shape == (len(encoder.token_ids("a person walks forward")), 384)
