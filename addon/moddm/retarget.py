@@ -235,26 +235,29 @@ def vrm_overrides(humanoid, bone_names, skeleton):
 _SOLE_VERTICES = 64
 
 
-def _sole(obj, carried):
-    """[(joint, armature-space point)] of the sole of the meshes obj deforms: their lowest vertices at rest whose
-    strongest weight is on a foot bone (carried: {bone name: the joint carrying it}). A mesh's sole, not its bones,
-    stands on the floor: an ankle bone set high above a long heel (Unreal's mannequin) would put the heel into the
-    floor."""
-    found = []
+def _soles(obj, feet):
+    """Per foot, [(joint, armature-space point)] of the sole of the meshes obj deforms: their lowest vertices at rest
+    whose strongest weight is on one of the foot's bones (feet: per foot, {bone name: the joint carrying it}). A
+    mesh's sole, not its bones, stands on the floor: an ankle bone set high above a long heel (Unreal's mannequin)
+    would put the heel into the floor."""
+    found = [[] for _ in feet]
     for mesh in bpy.data.objects:
         if mesh.type != 'MESH' or not any(m.type == 'ARMATURE' and m.object == obj for m in mesh.modifiers):
             continue
-        joint_of_group = {g.index: carried[g.name] for g in mesh.vertex_groups if g.name in carried}
-        if not joint_of_group:
+        # vertex group index -> (foot, joint)
+        carried = {g.index: (side, foot[g.name]) for g in mesh.vertex_groups
+                   for side, foot in enumerate(feet) if g.name in foot}
+        if not carried:
             continue
         world = np.array(mesh.matrix_world)
         for vertex in mesh.data.vertices:
             strongest = max(vertex.groups, key=lambda g: g.weight, default=None)
-            if strongest is not None and strongest.group in joint_of_group:
-                found.append((joint_of_group[strongest.group], world @ np.append(np.array(vertex.co), 1.0)))
-    found.sort(key=lambda item: item[1][2])  # world height
+            if strongest is not None and strongest.group in carried:
+                side, joint = carried[strongest.group]
+                found[side].append((joint, world @ np.append(np.array(vertex.co), 1.0)))
     to_armature = np.linalg.inv(np.array(obj.matrix_world))
-    return [(joint, (to_armature @ point)[:3]) for joint, point in found[:_SOLE_VERTICES]]
+    return [[(joint, (to_armature @ point)[:3]) for joint, point in sorted(points, key=lambda item: item[1][2])
+             [:_SOLE_VERTICES]] for points in found]  # the lowest in world height
 
 
 # Constraints that set a bone's rotation or place from other bones, overriding its own keys.
@@ -338,10 +341,10 @@ class RigBinding:
         # Where each joint is: its bone's head, or the preset's head_at bone where the control sits elsewhere.
         self.places = {j: head_at.get(skeleton.joint_names[j], bone.name) for j, bone in bones.items()}
         self.places = {j: name if name in obj.data.bones else bones[j].name for j, name in self.places.items()}
+
         def at_rest(bone):
             """Whether every bone above it stays at rest: unmapped, no follower, nothing driving it."""
-            parents = bone.parent_recursive
-            return all(p.name not in turns and free(p.name) for p in parents)
+            return all(p.name not in turns and free(p.name) for p in bone.parent_recursive)
         described = []
         for j, bone in bones.items():
             place = obj.data.bones[self.places[j]]
@@ -360,7 +363,7 @@ class RigBinding:
                            if p["bone"] in obj.pose.bones and p["property"] in obj.pose.bones[p["bone"]]]
         # A foot: the ankle's bone and every bone under it, each point moving with the nearest mapped bone at or
         # above it, and the sole of the mesh skinned to them; the lowest at rest is the rig's floor.
-        feet = []
+        feet, carried_feet = [], []
         for side in ("left", "right"):
             ankle = skeleton.joint_names.index(f"{side}_ankle")
             points, carried, stack = [], {}, [bones[ankle]] if ankle in bones else []
@@ -372,7 +375,9 @@ class RigBinding:
                     driver = driver.parent
                 carried[bone.name] = joint_of[driver.name]
                 points += [(carried[bone.name], np.array(p)) for p in (bone.head_local, bone.tail_local)]
-            feet.append(points + _sole(obj, carried))
+            feet.append(points)
+            carried_feet.append(carried)
+        feet = [points + sole for points, sole in zip(feet, _soles(obj, carried_feet))]
         self.bone_joints = [d["joint"] for d in described]
         try:
             self.rig = require("Rig")(described, world, H3D_TO_BLENDER, feet, follower_specs)

@@ -329,14 +329,17 @@ RigPose Rig::pose(const Joints& input, const RigPoseOptions& options) const {
   // A located bone's location: its head's offset from the mapped ancestor, undone by the ancestor's rotation,
   // minus the rest offset, in its own rest frame: loc = R^T (G_a^T (h - h_a) - (r - r_a)).
   out.locations.resize(spec_.bones.size());
+  // A floating bone goes where the rig's chain puts its joint, so the mesh it carries stays on the limb.
+  std::vector<std::array<Vec3, kNumJoints>> chained;
+  if (std::any_of(spec_.bones.begin(), spec_.bones.end(), [](const RigBone& b) { return b.floating; }))
+    for (Eigen::Index t = 0; t < frames; ++t)
+      chained.push_back(chain_heads(carried[t], targets.row(t).leftCols<3>().transpose()));
   for (size_t k = 0; k < spec_.bones.size(); ++k) {
     if (!located_[k]) continue;
     const RigBone& b = spec_.bones[k];
     Eigen::MatrixXd loc(frames, 3);
     for (Eigen::Index t = 0; t < frames; ++t) {
-      // A floating bone goes where the rig's chain puts its joint, so the mesh it carries stays on the limb.
-      const Vec3 h = b.floating ? chain_heads(carried[t], targets.row(t).leftCols<3>().transpose())[b.joint]
-                                : Vec3(targets.row(t).segment<3>(3 * b.joint).transpose());
+      const Vec3 h = b.floating ? chained[t][b.joint] : Vec3(targets.row(t).segment<3>(3 * b.joint).transpose());
       Vec3 offset = h - b.head;
       if (b.ancestor >= 0) {
         const Vec3 ha = targets.row(t).segment<3>(3 * b.ancestor).transpose();
