@@ -14,7 +14,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "stop-after", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights"})));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder"})));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -28,6 +28,7 @@ int run(const std::vector<std::string>& argv) {
   o.threads = args.get_int("threads", o.threads);
   o.resume = args.has("resume");
   o.init_from = args.get("init-from", "");
+  o.text_encoder = args.get("text-encoder", "");
   o.source_weights = moddm::parse_source_weights(args.get("source-weights", ""));
   o.token_search = moddm::cli::token_search_flags(args, o.token_search);
   o.distributed = moddm::cli::distributed_flags(args);
@@ -87,7 +88,8 @@ moddm::cli::RegisterCommand reg("train diffusion",
                                 "train the text-to-token diffusion: --data DIR --model DIR (holding a trained vqvae) "
                                 "[--iterations N] [--stop-after STEP (stop there; --resume goes on)] [--resume] [--world-size N --rank R "
                                 "--master HOST:PORT (data-parallel, docs/DISTRIBUTED.md)] [--word-dropout P (share of caption words read as <unk>; "
-                                "0 by default, 0.05-0.1 for a new model)] ...",
+                                "0 by default, 0.05-0.1 for a new model)] [--text-encoder DIR (read captions through that frozen sentence encoder, "
+                                "e.g. models/text_encoder, instead of learning a vocabulary)] ...",
                                 run);
 
 }  // namespace

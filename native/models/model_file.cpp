@@ -236,4 +236,21 @@ torch::Tensor tensor_from_json(const nlohmann::json& j, int64_t expected_size, c
   return torch::tensor(v, torch::kFloat32);
 }
 
+std::string shipped_model_dir(const std::string& name, const std::string& marker) {
+  auto search_up = [&](fs::path dir) -> std::string {
+    for (; !dir.empty(); dir = dir.parent_path()) {
+      const fs::path candidate = dir / "models" / name;
+      if (fs::exists(candidate / marker)) return candidate.string();
+      if (dir == dir.parent_path()) break;
+    }
+    return {};
+  };
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    if (auto found = search_up(exe.parent_path()); !found.empty()) return found;
+  }
+  return search_up(fs::current_path());
+}
+
 }  // namespace moddm::model_file

@@ -41,6 +41,10 @@ TensorMap half_precision(TensorMap tensors);
 // Copies `tensors` into `module` (converting dtype, e.g. fp16 storage -> fp32) after check_shapes.
 void assign_module_tensors(torch::nn::Module& module, const TensorMap& tensors, const std::string& path);
 
+// <dir>/models/<name> for the nearest dir above the executable, then above the working directory, that holds
+// models/<name>/<marker>: the shipped model directories of a source tree or build. Empty when there is none.
+std::string shipped_model_dir(const std::string& name, const std::string& marker);
+
 // The integer j[key]; throws std::runtime_error "<what>: config field "<key>" is missing or not an integer".
 int64_t config_int(const nlohmann::json& j, const std::string& key, const std::string& what);
 

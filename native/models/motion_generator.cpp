@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -27,10 +28,14 @@ int64_t get_int(const nlohmann::json& j, const char* key) {
 }  // namespace
 
 void DiffusionConfig::validate() const {
-  text.validate();
+  if (sentence) {
+    sentence->validate();
+  } else {
+    text.validate();
+  }
   denoiser.validate();
-  if (denoiser.context_width != text.width)
-    throw std::invalid_argument("diffusion config: the denoiser's context width must equal the text encoder width");
+  if (denoiser.context_width != (sentence ? sentence->width : text.width))
+    throw std::invalid_argument("diffusion config: the denoiser's context width must equal the text condition's width");
   if (min_tokens < 1 || min_tokens > denoiser.max_tokens)
     throw std::invalid_argument("diffusion config: min_tokens must be within [1, max_tokens]");
   if (frames_per_token < 1 || fps < 1) throw std::invalid_argument("diffusion config: frames_per_token and fps must be positive");
@@ -46,17 +51,27 @@ void DiffusionConfig::validate() const {
 }
 
 nlohmann::json DiffusionConfig::to_json() const {
-  return {{"text_encoder", text.to_json()}, {"denoiser", denoiser.to_json()}, {"min_tokens", min_tokens},
-          {"frames_per_token", frames_per_token}, {"fps", fps}, {"caption_drop", caption_drop},
-          {"aux_weight", aux_weight},
-          {"sampling", {{"guidance", default_guidance}, {"truncation", default_truncation}}}};
+  nlohmann::json j = {{"denoiser", denoiser.to_json()}, {"min_tokens", min_tokens},
+                      {"frames_per_token", frames_per_token}, {"fps", fps}, {"caption_drop", caption_drop},
+                      {"aux_weight", aux_weight},
+                      {"sampling", {{"guidance", default_guidance}, {"truncation", default_truncation}}}};
+  if (sentence) {
+    j["sentence_condition"] = sentence->to_json();
+  } else {
+    j["text_encoder"] = text.to_json();
+  }
+  return j;
 }
 
 DiffusionConfig DiffusionConfig::from_json(const nlohmann::json& j) {
-  if (!j.is_object() || !j.contains("text_encoder") || !j.contains("denoiser"))
-    throw std::runtime_error("diffusion config: needs \"text_encoder\" and \"denoiser\" sections");
+  if (!j.is_object() || !(j.contains("text_encoder") || j.contains("sentence_condition")) || !j.contains("denoiser"))
+    throw std::runtime_error("diffusion config: needs a \"text_encoder\" or \"sentence_condition\" section and a \"denoiser\" one");
   DiffusionConfig c;
-  c.text = TextEncoderConfig::from_json(j["text_encoder"]);
+  if (j.contains("sentence_condition")) {
+    c.sentence = SentenceConditionConfig::from_json(j["sentence_condition"]);
+  } else {
+    c.text = TextEncoderConfig::from_json(j["text_encoder"]);
+  }
   c.denoiser = DenoiserConfig::from_json(j["denoiser"]);
   c.min_tokens = get_int(j, "min_tokens");
   c.frames_per_token = get_int(j, "frames_per_token");
@@ -75,11 +90,24 @@ DiffusionConfig DiffusionConfig::from_json(const nlohmann::json& j) {
 
 MotionDiffusionImpl::MotionDiffusionImpl(const DiffusionConfig& config) : config_(config) {
   config_.validate();
-  text_encoder = register_module("text_encoder", TextEncoder(config_.text));
+  if (config_.sentence) {
+    sentence_condition = register_module("sentence_condition", SentenceCondition(*config_.sentence));
+  } else {
+    text_encoder = register_module("text_encoder", TextEncoder(config_.text));
+  }
   denoiser = register_module("denoiser", Denoiser(config_.denoiser));
 }
 
+TextCondition MotionDiffusionImpl::condition_sentences(const std::vector<const CaptionFeatures*>& captions,
+                                                       const std::vector<bool>& drop) {
+  if (!sentence_condition)
+    throw std::logic_error("this diffusion model reads word ids of its own vocabulary, not sentence-encoder features");
+  return sentence_condition->forward(captions, drop);
+}
+
 TextCondition MotionDiffusionImpl::condition(const std::vector<std::vector<int64_t>>& ids, const std::vector<bool>& drop) {
+  if (!text_encoder)
+    throw std::logic_error("this diffusion model reads sentence-encoder features, not word ids");
   const int64_t B = int64_t(ids.size());
   auto packed = pack_word_ids(ids, config_.text.max_words);
   auto use_null = torch::zeros({B}, torch::kBool);
@@ -125,7 +153,7 @@ MotionDiffusion load_diffusion(const std::string& dir, Vocabulary& vocabulary, n
   } catch (const std::exception& e) {
     throw std::runtime_error(path + ": " + e.what() + "; copy the model again or retrain with `moddm train diffusion`");
   }
-  if (vocabulary.size() != config.text.vocab_size)
+  if (!config.sentence && vocabulary.size() != config.text.vocab_size)
     throw std::runtime_error(path + ": the vocabulary has " + std::to_string(vocabulary.size()) +
                              " words but the text encoder expects " + std::to_string(config.text.vocab_size));
   MotionDiffusion model(config);
@@ -146,7 +174,7 @@ MotionGenerator::MotionGenerator(std::string dir, MotionTokenizer tokenizer, Mot
     lexicon_ = nullptr;
   }
   const nlohmann::json training = manifest_.value("training", nlohmann::json::object());
-  if (training.is_object() && training.contains("word_counts")) {
+  if (training.is_object() && training.contains("word_counts") && !training["word_counts"].is_null()) {
     try {
       word_counts_ = CaptionWordCounts::from_json(training["word_counts"]);
     } catch (const std::exception& e) {
@@ -169,8 +197,15 @@ std::shared_ptr<MotionGenerator> MotionGenerator::load(const std::string& model_
                              std::to_string(tokenizer.codebook_size()) + "; retrain the diffusion on this VQ-VAE");
   if (model->config().frames_per_token != tokenizer.config().frames_per_token())
     throw std::runtime_error(model_dir + ": diffusion and VQ-VAE disagree on frames per token");
-  return std::shared_ptr<MotionGenerator>(
+  std::shared_ptr<SentenceEncoder> encoder;
+  if (model->config().sentence) {
+    encoder = SentenceEncoder::load(find_text_encoder(model_dir));
+    model->config().sentence->check_encoder(*encoder, (fs::path(model_dir) / kDiffusionManifest).string());
+  }
+  auto generator = std::shared_ptr<MotionGenerator>(
       new MotionGenerator(model_dir, std::move(tokenizer), std::move(model), std::move(vocabulary), std::move(manifest)));
+  generator->sentence_encoder_ = std::move(encoder);
+  return generator;
 }
 
 void MotionDiffusionImpl::set_sampling_defaults(double guidance, double truncation) {
@@ -350,6 +385,17 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
   std::vector<DenoiserContext> both_of;
   std::vector<bool> unconditional;
   for (const PlannedSegment& segment : result.segments) {
+    if (sentence_encoder_) {
+      const bool empty = segment.prompt.find_first_not_of(" \t\r\n") == std::string::npos;
+      const std::vector<CaptionFeatures> caption =
+          empty ? std::vector<CaptionFeatures>{}
+                : encode_captions(*sentence_encoder_, {segment.prompt}, config().sentence->max_tokens);
+      std::vector<const CaptionFeatures*> rows(size_t(2 * n), nullptr);
+      if (!empty) std::fill(rows.begin(), rows.begin() + n, &caption.front());
+      both_of.push_back(model_->denoiser->prepare(model_->condition_sentences(rows)));
+      unconditional.push_back(empty);
+      continue;
+    }
     Encoded encoded = encode_prompt(segment.prompt);
     std::vector<std::vector<int64_t>> ids(size_t(n), encoded.ids);
     ids.resize(size_t(2 * n));
@@ -418,21 +464,8 @@ std::vector<int64_t> MotionGenerator::encode_motion(const Features& raw, bool ke
 
 std::string default_model_dir() {
   if (const char* env = std::getenv("MODDM_MODEL"); env && *env) return env;
-  auto search_up = [](fs::path dir) -> std::string {
-    for (; !dir.empty(); dir = dir.parent_path()) {
-      fs::path candidate = dir / "models" / "default";
-      if (fs::exists(candidate / kDiffusionManifest)) return candidate.string();
-      if (dir == dir.parent_path()) break;
-    }
-    return {};
-  };
-  std::error_code ec;
-  fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec) {
-    if (auto found = search_up(exe.parent_path()); !found.empty()) return found;
-  }
-  if (auto found = search_up(fs::current_path()); !found.empty()) return found;
-  return "models/default";
+  const std::string shipped = model_file::shipped_model_dir("default", kDiffusionManifest);
+  return shipped.empty() ? "models/default" : shipped;
 }
 
 }  // namespace moddm

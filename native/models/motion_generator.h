@@ -7,11 +7,13 @@
 
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "models/denoiser.h"
 #include "models/diffusion_sampler.h"
+#include "models/sentence_condition.h"
 #include "models/text_encoder.h"
 #include "models/vqvae.h"
 #include "motion/progress.h"
@@ -22,7 +24,9 @@ namespace moddm {
 
 // Everything diffusion.json stores under "config".
 struct DiffusionConfig {
-  TextEncoderConfig text;
+  TextEncoderConfig text;  // the caption encoder trained with the model over its own vocabulary (v3)...
+  // ...or, when set, the condition read from a frozen pretrained sentence encoder (then `text` is unused).
+  std::optional<SentenceConditionConfig> sentence;
   DenoiserConfig denoiser;
   int64_t min_tokens = 10;     // shortest supported motion: 10 tokens = 40 frames = 2 s
   int64_t frames_per_token = 4;
@@ -41,17 +45,23 @@ struct DiffusionConfig {
   double max_seconds() const { return double(denoiser.max_tokens * frames_per_token) / double(fps); }
 };
 
-// Text encoder (with its null condition) + denoiser, trained together.
+// The condition (a text encoder over the model's vocabulary, or the projection of a pretrained sentence encoder's
+// features, with its null condition) + the denoiser, trained together.
 class MotionDiffusionImpl : public torch::nn::Module {
  public:
   explicit MotionDiffusionImpl(const DiffusionConfig& config);
-  // Captions as word-id lists; an empty list, or drop[b], gives the null condition.
+  bool reads_sentences() const { return config_.sentence.has_value(); }
+  // Captions as word-id lists (a model with its own vocabulary); an empty list, or drop[b], gives the null condition.
   TextCondition condition(const std::vector<std::vector<int64_t>>& ids, const std::vector<bool>& drop = {});
+  // Captions as sentence-encoder features (a model that reads sentences); nullptr, or drop[b], gives the null one.
+  TextCondition condition_sentences(const std::vector<const CaptionFeatures*>& captions,
+                                    const std::vector<bool>& drop = {});
   torch::Tensor forward(const torch::Tensor& x_t, const torch::Tensor& t, const torch::Tensor& valid,
                         const TextCondition& text) {
     return denoiser->forward(x_t, t, valid, text);
   }
-  TextEncoder text_encoder{nullptr};
+  TextEncoder text_encoder{nullptr};              // null for a model that reads sentences
+  SentenceCondition sentence_condition{nullptr};  // null for a model with its own vocabulary
   Denoiser denoiser{nullptr};
   const DiffusionConfig& config() const { return config_; }
   // What `model export --guidance/--truncation` records after tuning; throws std::invalid_argument when out of range.
@@ -196,6 +206,7 @@ class MotionGenerator {
   nlohmann::json manifest_;
   MaskAndReplaceSchedule schedule_;
   const WordNetLexicon* lexicon_ = nullptr;  // null when WordNet is not installed: unknown words stay <unk>
+  std::shared_ptr<SentenceEncoder> sentence_encoder_;  // a model that reads sentences: the encoder it was trained with
 };
 
 // The model directory used when none is given: $MODDM_MODEL, else <source tree>/models/default.

@@ -81,7 +81,8 @@ std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const 
 }
 
 std::vector<TokenSegment> make_segments(const std::vector<TokenClip>& clips, const Vocabulary& vocabulary,
-                                        int64_t fps, int64_t frames_per_token, int64_t min_tokens) {
+                                        int64_t fps, int64_t frames_per_token, int64_t min_tokens,
+                                        const CaptionFeatureTable* captions) {
   std::vector<TokenSegment> out;
   const double tokens_per_second = double(fps) / double(frames_per_token);
   for (size_t i = 0; i < clips.size(); ++i) {
@@ -96,8 +97,13 @@ std::vector<TokenSegment> make_segments(const std::vector<TokenClip>& clips, con
         s.end = std::clamp<int64_t>(std::llround(cap.end_s * tokens_per_second), s.begin, n);
       }
       if (s.end - s.begin < min_tokens) continue;
-      s.word_ids = vocabulary.encode(cap.text, nullptr).ids;
-      if (s.word_ids.empty()) continue;
+      if (captions) {
+        s.caption_row = captions->find(cap.text);
+        if (s.caption_row < 0) continue;
+      } else {
+        s.word_ids = vocabulary.encode(cap.text, nullptr).ids;
+        if (s.word_ids.empty()) continue;
+      }
       out.push_back(std::move(s));
     }
   }
@@ -137,8 +143,19 @@ TokenBatch make_batch(const std::vector<TokenClip>& clips, const std::vector<con
       vd[b][i] = true;
     }
     batch.word_ids.push_back(segments[b]->word_ids);
+    batch.caption_rows.push_back(segments[b]->caption_row);
   }
   return batch;
+}
+
+TextCondition TokenBatch::condition(MotionDiffusion& model, const CaptionFeatureTable* captions, size_t begin,
+                                    size_t end, const std::vector<bool>& drop) const {
+  if (!model->reads_sentences())
+    return model->condition(std::vector<std::vector<int64_t>>(word_ids.begin() + long(begin), word_ids.begin() + long(end)), drop);
+  if (!captions) throw std::logic_error("a model that reads sentences needs the captions' encoded features");
+  std::vector<const CaptionFeatures*> rows;
+  for (size_t b = begin; b < end; ++b) rows.push_back(caption_rows[b] < 0 ? nullptr : &(*captions)[size_t(caption_rows[b])]);
+  return model->condition_sentences(rows, drop);
 }
 
 nlohmann::json DiffusionValidation::to_json() const {
@@ -147,7 +164,8 @@ nlohmann::json DiffusionValidation::to_json() const {
 
 DiffusionValidation validate_diffusion(MotionDiffusion& model, const MaskAndReplaceSchedule& schedule,
                                        const std::vector<TokenClip>& clips, const std::vector<TokenSegment>& segments,
-                                       int64_t samples, int64_t batch, uint64_t seed) {
+                                       int64_t samples, int64_t batch, uint64_t seed,
+                                       const CaptionFeatureTable* captions) {
   DiffusionValidation v;
   if (segments.empty() || samples <= 0) return v;
   torch::NoGradGuard no_grad;
@@ -170,7 +188,7 @@ DiffusionValidation validate_diffusion(MotionDiffusion& model, const MaskAndRepl
     auto t = torch::tensor(steps, torch::kLong);
     auto x0 = b.tokens.clamp_max(schedule.num_codes() - 1);
     auto x_t = schedule.q_sample(x0, t, gen);
-    auto logits = model->forward(x_t, t, b.valid, model->condition(b.word_ids));
+    auto logits = model->forward(x_t, t, b.valid, b.condition(model, captions, 0, size_t(n)));
     auto l = diffusion_loss(schedule, x0, x_t, t, logits, b.valid, torch::full({n}, 1.0 / double(T)),
                             model->config().aux_weight);
     const double w_aux = model->config().aux_weight;
@@ -245,14 +263,24 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     config.aux_weight = o.config.aux_weight;
     // Words of the new captions that the initial model lacks get fresh embeddings; the rest keep theirs.
     const int64_t initial_words = vocabulary.size();
-    vocabulary = vocabulary.extended(caption_texts(train_clips), o.min_word_count);
-    config.text.vocab_size = vocabulary.size();
+    if (!config.sentence) {
+      vocabulary = vocabulary.extended(caption_texts(train_clips), o.min_word_count);
+      config.text.vocab_size = vocabulary.size();
+    }
     if (vocabulary.size() > initial_words)
       log(std::to_string(vocabulary.size() - initial_words) + " words added to the vocabulary of " + o.init_from);
     if (config.frames_per_token != fpt)
       throw std::invalid_argument("--init-from " + o.init_from + " was trained on " +
                                   std::to_string(config.frames_per_token) + " frames per token, the VQ-VAE of " +
                                   o.model_dir + " has " + std::to_string(fpt));
+  } else if (!o.text_encoder.empty()) {
+    vocabulary = Vocabulary::build({});  // the special tokens alone: captions are read by the encoder
+    config.sentence = SentenceConditionConfig{};
+    config.sentence->describe_encoder(*SentenceEncoder::load(o.text_encoder));
+    config.sentence->width = config.denoiser.width;
+    config.denoiser.num_codes = tokenizer.codebook_size();
+    config.denoiser.context_width = config.sentence->width;
+    config.frames_per_token = fpt;
   } else {
     vocabulary = Vocabulary::build(caption_texts(train_clips), o.min_word_count);
     config.text.vocab_size = vocabulary.size();
@@ -261,23 +289,40 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     config.frames_per_token = fpt;
   }
   config.validate();
+  // A model that reads sentences: every caption of both splits through the frozen encoder, once.
+  CaptionFeatureTable caption_table;
+  if (config.sentence) {
+    const std::string encoder_dir = o.text_encoder.empty() ? find_text_encoder(o.model_dir) : o.text_encoder;
+    const auto encoder = SentenceEncoder::load(encoder_dir);
+    config.sentence->check_encoder(*encoder, initial ? o.init_from : checkpoint.path());
+    std::vector<std::string> texts = caption_texts(train_clips), val_texts = caption_texts(val_clips);
+    texts.insert(texts.end(), val_texts.begin(), val_texts.end());
+    caption_table = CaptionFeatureTable::encode(
+        *encoder, texts, config.sentence->max_tokens,
+        o.progress && ranks.is_main() ? [&](int64_t d, int64_t n, const std::string& s) { return o.progress(0, o.iterations, s + " " + std::to_string(d) + "/" + std::to_string(n)); } : ProgressFn{});
+    log(std::to_string(caption_table.size()) + " distinct captions encoded by " + config.sentence->encoder_model +
+        " from " + encoder_dir);
+  }
+  const CaptionFeatureTable* captions = config.sentence ? &caption_table : nullptr;
   if (config.denoiser.num_codes != tokenizer.codebook_size())
     throw std::runtime_error((initial ? "--init-from " + o.init_from : "checkpoint " + checkpoint.path()) +
                              " was trained on a VQ-VAE of " + std::to_string(config.denoiser.num_codes) +
                              " codes, " + o.model_dir + " has " + std::to_string(tokenizer.codebook_size()) +
                              (initial ? "" : "; delete the checkpoint to start afresh"));
   const int64_t min_train_tokens = 4;  // shorter clips teach little; generation starts at config.min_tokens
-  auto train_segments = make_segments(train_clips, vocabulary, config.fps, fpt, min_train_tokens);
-  auto val_segments = make_segments(val_clips, vocabulary, config.fps, fpt, min_train_tokens);
+  auto train_segments = make_segments(train_clips, vocabulary, config.fps, fpt, min_train_tokens, captions);
+  auto val_segments = make_segments(val_clips, vocabulary, config.fps, fpt, min_train_tokens, captions);
   if (train_segments.empty())
     throw std::runtime_error(o.data_dir + ": no captioned training clip has at least " +
                              std::to_string(min_train_tokens * fpt) + " frames");
-  log("vocabulary " + std::to_string(vocabulary.size()) + " words; " + std::to_string(train_segments.size()) +
+  log((captions ? std::string("sentence encoder; ") : "vocabulary " + std::to_string(vocabulary.size()) + " words; ") +
+      std::to_string(train_segments.size()) +
       " training captions over " + std::to_string(train_clips.size()) + " clips, " +
       std::to_string(val_segments.size()) + " validation captions");
 
   // Training captions holding each vocabulary word, for the coverage report of generation.
-  nlohmann::json word_counts = [&] {
+  nlohmann::json word_counts = [&]() -> nlohmann::json {
+    if (captions) return nullptr;  // the model reads words it never saw; its repertoire is the captions'
     std::vector<std::vector<int64_t>> ids;
     for (const TokenSegment& s : train_segments) ids.push_back(s.word_ids);
     CaptionWordCounts counts = count_caption_words(ids, vocabulary);
@@ -287,7 +332,10 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
 
   torch::manual_seed(o.seed);
   MotionDiffusion model(config);
-  if (initial) {
+  if (initial && config.sentence) {
+    model_file::assign_module_tensors(*model, model_file::module_tensors(*initial), o.init_from);
+    log("initialised from " + o.init_from);
+  } else if (initial) {
     auto tensors = model_file::module_tensors(*initial);
     auto& words = tensors.at(kWordEmbeddingName);
     auto grown = model_file::module_tensors(*model).at(kWordEmbeddingName).detach().clone();
@@ -357,6 +405,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"train_captions", train_segments.size()},
                         {"val_captions", val_segments.size()},
                         {"word_dropout", o.word_dropout},
+                        {"text_encoder", o.text_encoder.empty() ? nlohmann::json() : nlohmann::json(o.text_encoder)},
                         {"word_counts", word_counts},
                         {"best_step", state.best_step},
                         {"best_validation", result.best.to_json()},
@@ -368,7 +417,8 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   // Every rank validates (the same samples, the same result), so that none waits on rank 0 past the timeout.
   auto run_validation = [&](int64_t step) {
     if (val_segments.empty()) return;
-    DiffusionValidation v = validate_diffusion(model, schedule, val_clips, val_segments, o.val_samples, o.batch, o.seed + 7);
+    DiffusionValidation v =
+        validate_diffusion(model, schedule, val_clips, val_segments, o.val_samples, o.batch, o.seed + 7, captions);
     result.last = v;
     if (trainer.improves(step, v.loss)) {
       result.best = v;
@@ -409,10 +459,9 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     auto x0 = batch.tokens.clamp_max(schedule.num_codes() - 1);
     auto x_t = schedule.q_sample(x0, t, gen);
     const auto [begin, end] = ranks.shard(o.batch);
-    const std::vector<std::vector<int64_t>> words(batch.word_ids.begin() + begin, batch.word_ids.begin() + end);
     const std::vector<bool> dropped(drop.begin() + begin, drop.begin() + end);
     auto logits = model->forward(ranks.shard_rows(x_t), ranks.shard_rows(t), ranks.shard_rows(batch.valid),
-                                 model->condition(words, dropped));
+                                 batch.condition(model, captions, size_t(begin), size_t(end), dropped));
     DiffusionLoss l = diffusion_loss(schedule, ranks.shard_rows(x0), ranks.shard_rows(x_t), ranks.shard_rows(t), logits,
                                      ranks.shard_rows(batch.valid), ranks.shard_rows(p_t), config.aux_weight);
     // The loss is per valid token of the whole batch: this rank's part is its rows' tokens' share.

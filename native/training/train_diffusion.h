@@ -39,17 +39,24 @@ std::vector<TokenClip> tokenize_dataset(const MotionTokenizer& tokenizer, const 
 struct TokenSegment {
   size_t clip = 0;
   int64_t begin = 0, end = 0;
-  std::vector<int64_t> word_ids;
+  std::vector<int64_t> word_ids;  // a model with its own vocabulary
+  int64_t caption_row = -1;       // a model that reads sentences: the caption's row of the feature table
 };
 
-// Every (clip, caption) pair with at least min_tokens tokens; captions with a start/end use that part.
+// Every (clip, caption) pair with at least min_tokens tokens; captions with a start/end use that part. With
+// `captions`, each segment refers to its caption's encoded features instead of holding word ids.
 std::vector<TokenSegment> make_segments(const std::vector<TokenClip>& clips, const Vocabulary& vocabulary,
-                                        int64_t fps, int64_t frames_per_token, int64_t min_tokens);
+                                        int64_t fps, int64_t frames_per_token, int64_t min_tokens,
+                                        const CaptionFeatureTable* captions = nullptr);
 
-// A padded batch: tokens [B, L] (padding = [MASK]), valid [B, L], word ids per row.
+// A padded batch: tokens [B, L] (padding = [MASK]), valid [B, L], word ids and caption rows per row.
 struct TokenBatch {
   torch::Tensor tokens, valid;
   std::vector<std::vector<int64_t>> word_ids;
+  std::vector<int64_t> caption_rows;
+  // The condition of rows [begin, end), drop[b] giving the null one: word ids, or the table's features.
+  TextCondition condition(MotionDiffusion& model, const CaptionFeatureTable* captions, size_t begin, size_t end,
+                          const std::vector<bool>& drop = {}) const;
 };
 // Segments longer than max_tokens are cropped at a random offset.
 TokenBatch make_batch(const std::vector<TokenClip>& clips, const std::vector<const TokenSegment*>& segments,
@@ -89,6 +96,10 @@ struct TrainDiffusionOptions {
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;
   int64_t val_samples = 512;  // validation (segment, step) pairs, fixed across the run
+  // A sentence-encoder directory (scripts/fetch_text_encoder.py): the new model reads captions through that frozen
+  // encoder instead of learning a vocabulary (then word_dropout and min_word_count do not apply). Empty: its own
+  // vocabulary, as v3.
+  std::string text_encoder;
   // Share of the training captions drawn from each source of the prepared set (labels.tsv's dataset column),
   // uniform within a source; empty: every caption segment equally likely, as before the option.
   SourceWeights source_weights;
@@ -118,7 +129,8 @@ struct TrainDiffusionResult {
 // Validation loss with uniformly spread steps and fixed noise (seed), dropout off, captions kept.
 DiffusionValidation validate_diffusion(MotionDiffusion& model, const MaskAndReplaceSchedule& schedule,
                                        const std::vector<TokenClip>& clips, const std::vector<TokenSegment>& segments,
-                                       int64_t samples, int64_t batch, uint64_t seed);
+                                       int64_t samples, int64_t batch, uint64_t seed,
+                                       const CaptionFeatureTable* captions = nullptr);
 
 TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& options);
 

@@ -1,0 +1,176 @@
+#include "models/sentence_condition.h"
+
+#include <cstdlib>
+#include <filesystem>
+#include <stdexcept>
+
+#include "models/model_file.h"
+
+namespace fs = std::filesystem;
+
+namespace moddm {
+
+void SentenceConditionConfig::validate() const {
+  const std::string what = "sentence condition";
+  if (encoder_model.empty()) throw std::invalid_argument(what + ": names no encoder model");
+  if (encoder_width < 1 || width < 1 || max_tokens < 3 || null_tokens < 1)
+    throw std::invalid_argument(what + ": encoder_width, width and null_tokens must be >= 1 and max_tokens >= 3");
+  model_file::require_at_most(encoder_width, 4096, what + ": encoder_width");
+  model_file::require_at_most(width, 1024, what + ": width");
+  model_file::require_at_most(max_tokens, 512, what + ": max_tokens");
+  model_file::require_at_most(null_tokens, 64, what + ": null_tokens");
+  model_file::require_network_size(network_values(), what);
+}
+
+int64_t SentenceConditionConfig::network_values() const {
+  return 2 * (encoder_width * width + width) + 2 * width + null_tokens * width;
+}
+
+nlohmann::json SentenceConditionConfig::to_json() const {
+  return {{"encoder", {{"model", encoder_model}, {"safetensors_sha256", encoder_sha256}, {"width", encoder_width}}},
+          {"width", width},
+          {"max_tokens", max_tokens},
+          {"null_tokens", null_tokens}};
+}
+
+SentenceConditionConfig SentenceConditionConfig::from_json(const nlohmann::json& j) {
+  const std::string what = "sentence condition";
+  if (!j.is_object() || !j.contains("encoder") || !j["encoder"].is_object())
+    throw std::runtime_error(what + ": needs an \"encoder\" object naming the sentence encoder");
+  const nlohmann::json& e = j["encoder"];
+  SentenceConditionConfig c;
+  if (!e.contains("model") || !e["model"].is_string())
+    throw std::runtime_error(what + ": \"encoder\".\"model\" is missing or not a string");
+  c.encoder_model = e["model"].get<std::string>();
+  c.encoder_sha256 = e.value("safetensors_sha256", "");
+  c.encoder_width = model_file::config_int(e, "width", what + " encoder");
+  c.width = model_file::config_int(j, "width", what);
+  c.max_tokens = model_file::config_int(j, "max_tokens", what);
+  c.null_tokens = model_file::config_int(j, "null_tokens", what);
+  c.validate();
+  return c;
+}
+
+void SentenceConditionConfig::describe_encoder(const SentenceEncoder& encoder) {
+  const nlohmann::json source = encoder.manifest().value("source", nlohmann::json::object());
+  encoder_model = source.value("model", std::string("unnamed"));
+  encoder_sha256 = source.value("safetensors_sha256", std::string());
+  encoder_width = encoder.config().width;
+}
+
+void SentenceConditionConfig::check_encoder(const SentenceEncoder& encoder, const std::string& model_path) const {
+  SentenceConditionConfig found = *this;
+  found.describe_encoder(encoder);
+  if (found.encoder_model != encoder_model || found.encoder_width != encoder_width ||
+      (!encoder_sha256.empty() && found.encoder_sha256 != encoder_sha256))
+    throw std::runtime_error(model_path + " was trained with the sentence encoder " + encoder_model + " (weights " +
+                             (encoder_sha256.empty() ? "unhashed" : encoder_sha256.substr(0, 12)) + ", width " +
+                             std::to_string(encoder_width) + ") but the one found is " + found.encoder_model +
+                             " (weights " + found.encoder_sha256.substr(0, 12) + ", width " +
+                             std::to_string(found.encoder_width) +
+                             "); install the right one with scripts/fetch_text_encoder.py or point MODDM_TEXT_ENCODER at it");
+}
+
+std::vector<CaptionFeatures> encode_captions(const SentenceEncoder& encoder, const std::vector<std::string>& sentences,
+                                             int64_t max_tokens) {
+  std::vector<CaptionFeatures> out;
+  if (sentences.empty()) return out;
+  const SentenceFeatures f = encoder.encode(sentences);
+  for (size_t i = 0; i < sentences.size(); ++i) {
+    const int64_t real = std::min<int64_t>(f.valid[int64_t(i)].sum().item<int64_t>(), max_tokens);
+    // Copies made outside inference mode, so that training can differentiate through what reads them.
+    out.push_back({f.tokens[int64_t(i)].narrow(0, 0, real).to(torch::kHalf).clone(),
+                   f.sentences[int64_t(i)].to(torch::kHalf).clone()});
+  }
+  return out;
+}
+
+CaptionFeatureTable CaptionFeatureTable::encode(const SentenceEncoder& encoder, const std::vector<std::string>& texts,
+                                                int64_t max_tokens, const ProgressFn& progress) {
+  CaptionFeatureTable table;
+  std::vector<std::string> distinct;
+  for (const std::string& text : texts)
+    if (table.index_.emplace(text, int64_t(distinct.size())).second) distinct.push_back(text);
+  // Batches of captions of similar length pad little.
+  constexpr size_t kBatch = 32;
+  table.rows_.resize(distinct.size());
+  for (size_t start = 0; start < distinct.size(); start += kBatch) {
+    const size_t end = std::min(distinct.size(), start + kBatch);
+    std::vector<std::string> batch(distinct.begin() + long(start), distinct.begin() + long(end));
+    std::vector<CaptionFeatures> encoded = encode_captions(encoder, batch, max_tokens);
+    for (size_t i = start; i < end; ++i) table.rows_[i] = std::move(encoded[i - start]);
+    report_progress(progress, int64_t(end), int64_t(distinct.size()), "encoding captions");
+  }
+  return table;
+}
+
+int64_t CaptionFeatureTable::find(const std::string& text) const {
+  auto it = index_.find(text);
+  return it == index_.end() ? -1 : it->second;
+}
+
+SentenceConditionImpl::SentenceConditionImpl(const SentenceConditionConfig& config) : config_(config) {
+  config_.validate();
+  tokens_ = register_module("tokens", torch::nn::Linear(config_.encoder_width, config_.width));
+  sentence_ = register_module("sentence", torch::nn::Linear(config_.encoder_width, config_.width));
+  norm_ = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({config_.width})));
+  null_ = register_parameter("null_condition", torch::randn({config_.null_tokens, config_.width}) * 0.02);
+}
+
+TextCondition SentenceConditionImpl::null_condition(int64_t batch) const {
+  return {null_.unsqueeze(0).expand({batch, -1, -1}), torch::ones({batch, config_.null_tokens}, torch::kBool)};
+}
+
+TextCondition SentenceConditionImpl::forward(const std::vector<const CaptionFeatures*>& captions,
+                                             const std::vector<bool>& drop) {
+  const int64_t B = int64_t(captions.size());
+  auto use_null = torch::zeros({B}, torch::kBool);
+  int64_t longest = 0;
+  for (int64_t b = 0; b < B; ++b) {
+    const bool null = captions[size_t(b)] == nullptr || (!drop.empty() && drop[size_t(b)]);
+    use_null[b] = null;
+    if (!null) longest = std::max(longest, captions[size_t(b)]->tokens.size(0));
+  }
+  TextCondition null = null_condition(B);
+  if (longest == 0) return null;
+  // Position 0: the sentence embedding; then the caption's tokens. Null rows hold zeros until replaced.
+  auto tokens = torch::zeros({B, longest, config_.encoder_width});
+  auto sentences = torch::zeros({B, config_.encoder_width});
+  auto valid = torch::zeros({B, longest + 1}, torch::kBool);
+  valid.narrow(1, 0, 1).fill_(true);
+  for (int64_t b = 0; b < B; ++b) {
+    if (use_null[b].item<bool>()) continue;
+    const CaptionFeatures& c = *captions[size_t(b)];
+    const int64_t n = c.tokens.size(0);
+    tokens[b].narrow(0, 0, n).copy_(c.tokens);
+    sentences[b].copy_(c.sentence);
+    valid[b].narrow(0, 1, n).fill_(true);
+  }
+  auto features = norm_(torch::cat({sentence_(sentences).unsqueeze(1), tokens_(tokens)}, 1));
+  return select_conditions({features, valid}, null, use_null);
+}
+
+std::string find_text_encoder(const std::string& model_dir) {
+  std::vector<std::string> tried;
+  auto holds_encoder = [&](const fs::path& dir) {
+    tried.push_back(dir.string());
+    return fs::exists(dir / SentenceEncoder::kManifest);
+  };
+  if (const char* env = std::getenv("MODDM_TEXT_ENCODER"); env && *env) {
+    if (holds_encoder(env)) return env;
+    throw std::runtime_error(std::string("MODDM_TEXT_ENCODER=") + env + " holds no " + SentenceEncoder::kManifest +
+                             "; point it at a directory written by scripts/fetch_text_encoder.py");
+  }
+  const fs::path model = fs::absolute(model_dir);
+  for (const fs::path& candidate : {model / "text_encoder", model.parent_path() / "text_encoder"})
+    if (holds_encoder(candidate)) return candidate.string();
+  const std::string shipped = model_file::shipped_model_dir("text_encoder", SentenceEncoder::kManifest);
+  if (!shipped.empty()) return shipped;
+  std::string where;
+  for (const std::string& t : tried) where += (where.empty() ? "" : ", ") + t;
+  throw std::runtime_error(model_dir + " reads text through a pretrained sentence encoder, which is not installed (looked in " +
+                           where + " and the source tree's models/text_encoder); install it with "
+                           "scripts/fetch_text_encoder.py or set MODDM_TEXT_ENCODER to its directory");
+}
+
+}  // namespace moddm

@@ -1,0 +1,114 @@
+// A diffusion model that reads captions through the pretrained sentence encoder (models/text_encoder, installed by
+// scripts/fetch_text_encoder.py): it trains on the encoder's features, resumes, writes a model that names its
+// encoder, generates from sentences it never saw, and refuses an encoder other than the one it was trained with.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "models/model_file.h"
+#include "models/motion_generator.h"
+#include "tiny_setup.h"
+#include "training/train_diffusion.h"
+
+namespace fs = std::filesystem;
+
+namespace moddm {
+namespace {
+
+const fs::path kEncoder = fs::path(MODDM_SOURCE_DIR) / "models" / "text_encoder";
+
+TrainDiffusionOptions sentence_options(const TinySetup& s, int64_t iterations) {
+  TrainDiffusionOptions o = s.options(iterations);
+  o.text_encoder = kEncoder.string();
+  return o;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+class TrainSentenceDiffusion : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    ASSERT_TRUE(fs::exists(kEncoder / SentenceEncoder::kManifest))
+        << kEncoder << " is missing: scripts/test.sh installs it (python3 scripts/fetch_text_encoder.py)";
+  }
+};
+
+TEST_F(TrainSentenceDiffusion, TrainsResumesAndGeneratesFromUnseenSentences) {
+  TinySetup s;
+  auto o = sentence_options(s, 60);
+  o.stop_after = 40;
+  TrainDiffusionResult first = train_diffusion(o);
+  EXPECT_EQ(first.step, 40);
+  o.stop_after = 0;
+  o.resume = true;
+  o.text_encoder.clear();  // the checkpoint names its encoder; the shipped one is found
+  TrainDiffusionResult r = train_diffusion(o);
+  EXPECT_EQ(r.step, 60);
+  std::ifstream csv(s.model / kDiffusionTrainLog);
+  std::vector<double> val;
+  for (std::string line; std::getline(csv, line);) {
+    std::vector<std::string> cols;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) cols.push_back(c);
+    if (cols.size() > 5 && !cols[5].empty() && cols[0] != "step") val.push_back(std::stod(cols[5]));
+  }
+  ASSERT_EQ(val.size(), 3u) << "validations at steps 20, 40 and 60, none repeated by the resume";
+  EXPECT_LT(val.back(), 0.8 * val.front());
+
+  std::ifstream in(s.model / kDiffusionManifest);
+  const nlohmann::json manifest = nlohmann::json::parse(in);
+  const nlohmann::json& condition = manifest["config"]["sentence_condition"];
+  EXPECT_EQ(condition["encoder"]["model"], "sentence-transformers/all-MiniLM-L6-v2");
+  EXPECT_EQ(condition["encoder"]["width"], 384);
+  EXPECT_EQ(condition["encoder"]["safetensors_sha256"].get<std::string>().size(), 64u);
+  EXPECT_FALSE(manifest["config"].contains("text_encoder"));
+  EXPECT_EQ(manifest["training"]["train_captions"], 20);
+
+  auto generator = MotionGenerator::load(s.model.string());
+  GenerationRequest req;
+  req.prompt = "somebody hops into the air";  // no word of it is in the training captions
+  req.seconds = 2.4;
+  req.count = 2;
+  req.sampling.steps = 10;
+  req.sampling.seed = 4;
+  GenerationResult out = generator->generate(req);
+  EXPECT_EQ(out.tokens.sizes(), (std::vector<int64_t>{2, 12}));
+  EXPECT_TRUE(out.word_mappings.empty()) << "no word is rewritten: the encoder reads every word";
+  EXPECT_TRUE(torch::equal(out.tokens, generator->generate(req).tokens)) << "deterministic for a seed";
+  req.prompt = "";
+  EXPECT_EQ(generator->generate(req).tokens.size(1), 12) << "unconditional";
+  req.prompt = "walks slowly, then jumps up";
+  req.seconds = 6.0;
+  EXPECT_EQ(generator->generate(req).segments.size(), 2u);
+}
+
+TEST_F(TrainSentenceDiffusion, RefusesAnotherEncoderThanItsOwn) {
+  TinySetup s;
+  train_diffusion(sentence_options(s, 20));
+  std::ifstream in(s.model / kDiffusionManifest);
+  nlohmann::json manifest = nlohmann::json::parse(in);
+  manifest["config"]["sentence_condition"]["encoder"]["safetensors_sha256"] = std::string(64, '0');
+  model_file::write_manifest(s.model.string(), kDiffusionManifest, manifest);
+  const std::string error = error_of([&] { MotionGenerator::load(s.model.string()); });
+  EXPECT_NE(error.find("was trained with the sentence encoder sentence-transformers/all-MiniLM-L6-v2"), std::string::npos)
+      << error;
+  EXPECT_NE(error.find("fetch_text_encoder.py"), std::string::npos) << error;
+
+  setenv("MODDM_TEXT_ENCODER", (s.root / "nowhere").c_str(), 1);
+  const std::string missing = error_of([&] { MotionGenerator::load(s.model.string()); });
+  unsetenv("MODDM_TEXT_ENCODER");
+  EXPECT_NE(missing.find("MODDM_TEXT_ENCODER="), std::string::npos) << missing;
+  EXPECT_NE(missing.find("fetch_text_encoder.py"), std::string::npos) << missing;
+}
+
+}  // namespace
+}  // namespace moddm
