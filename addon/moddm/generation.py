@@ -76,8 +76,7 @@ def _float_or_none(value):
 
 def _limits_of(model):
     info = model.info
-    return dict(info["limits"], fps=int(info["fps"]), steps=int(info["steps"]),
-                max_words=int(info["config"]["text_encoder"]["max_words"]))
+    return dict(info["limits"], fps=int(info["fps"]), steps=int(info["steps"]))
 
 
 def limits(model_dir):
@@ -232,6 +231,9 @@ def word_report(model_dir):
     parts += _cut_captions(model)
     for clause in getattr(model, "last_coverage", []):
         parts += [f"{w['severity']}: {w['message']}" for w in clause["words"] if w["message"]]
+        repertoire = clause.get("repertoire")
+        if repertoire and repertoire["message"]:
+            parts.append(f"{repertoire['severity']}: {repertoire['message']}")
     return "; ".join(parts)
 
 
@@ -242,6 +244,13 @@ def _cut_captions(model):
     plan = model.last_plan or {}
     out = []
     for segment in plan.get("segments", []):
+        if model.info["reads_sentences"]:
+            pieces = len(model.sentence_token_ids(segment["prompt"]))
+            if pieces > limit:
+                out.append(f"warning: '{' '.join(segment['prompt'].split()[:6])} ...' is {pieces} word pieces long and "
+                           f"the text encoder reads {limit}, so its end is ignored; shorten it or split it into "
+                           f"clauses (then, ;)")
+            continue
         ids = model.encode_prompt(segment["prompt"])
         if len(ids) <= limit:
             continue

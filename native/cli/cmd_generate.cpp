@@ -133,10 +133,11 @@ int run(const std::vector<std::string>& all_args) {
                    m.mapped_to.c_str(), m.how.c_str());
     // What the model never or rarely saw in training, per clause.
     coverage.push_back(generator->clause_coverage(s.prompt));
+    const std::string where = segments.size() > 1 ? " (segment " + std::to_string(k + 1) + ")" : "";
     for (const auto& w : coverage.back().words)
-      if (!w.message.empty())
-        std::fprintf(stderr, "%s%s: %s\n", w.severity.c_str(),
-                     segments.size() > 1 ? (" (segment " + std::to_string(k + 1) + ")").c_str() : "", w.message.c_str());
+      if (!w.message.empty()) std::fprintf(stderr, "%s%s: %s\n", w.severity.c_str(), where.c_str(), w.message.c_str());
+    if (const auto& r = coverage.back().repertoire; r && r->outside)
+      std::fprintf(stderr, "warning%s: %s\n", where.c_str(), r->message.c_str());
   }
   const int64_t steps = int64_t(moddm::sampling_steps(generator->schedule().steps(), req.sampling.steps).size());
   moddm::ProgressBar bar("generate", steps * int64_t(windows.size()));

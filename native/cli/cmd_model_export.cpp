@@ -56,6 +56,7 @@ int export_model(const std::vector<std::string>& argv) {
   moddm::save_vqvae(dst, tokenizer.model(), tokenizer.mean(), tokenizer.std(),
                     tokenizer.manifest().value("training", nlohmann::json::object()), half);
   moddm::save_diffusion(dst, diffusion, vocabulary, training, half);
+  if (moddm::Repertoire::exists(src)) moddm::Repertoire::load(src).save(dst);
   // Loading the copy checks that both stages fit together.
   moddm::MotionGenerator::load(dst);
   uintmax_t bytes = 0;

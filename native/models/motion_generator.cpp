@@ -201,9 +201,14 @@ std::shared_ptr<MotionGenerator> MotionGenerator::load(const std::string& model_
   if (model->config().sentence) {
     encoder = SentenceEncoder::load(find_text_encoder(model_dir));
     model->config().sentence->check_encoder(*encoder, (fs::path(model_dir) / kDiffusionManifest).string());
+    if (!Repertoire::exists(model_dir))
+      throw std::runtime_error(model_dir + " has no " + Repertoire::kManifest + " (what the model was trained on, for "
+                               "telling prompts it knows from others); build it with `moddm model repertoire --model " +
+                               model_dir + " --data DATA`, DATA the prepared set it was trained on");
   }
   auto generator = std::shared_ptr<MotionGenerator>(
       new MotionGenerator(model_dir, std::move(tokenizer), std::move(model), std::move(vocabulary), std::move(manifest)));
+  if (encoder) generator->repertoire_ = Repertoire::load(model_dir);
   generator->sentence_encoder_ = std::move(encoder);
   return generator;
 }
@@ -224,10 +229,31 @@ SamplingOptions MotionGenerator::default_sampling() const {
 }
 
 Encoded MotionGenerator::encode_prompt(const std::string& prompt) const {
+  if (sentence_encoder_) return {};
   return vocabulary_.encode(prompt, lexicon_, /*drop_unknown_punctuation=*/true);
 }
 
+std::vector<int64_t> MotionGenerator::sentence_token_ids(const std::string& caption) const {
+  return sentence_encoder_ ? sentence_encoder_->token_ids(caption) : std::vector<int64_t>{};
+}
+
+namespace {
+
+ClauseCoverage repertoire_coverage(const Repertoire& repertoire, const std::string& clause, const torch::Tensor& sentence) {
+  ClauseCoverage c;
+  c.prompt = clause;
+  c.captions = int64_t(repertoire.size());
+  c.repertoire = repertoire.match(clause, sentence);
+  return c;
+}
+
+}  // namespace
+
 ClauseCoverage MotionGenerator::clause_coverage(const std::string& clause) const {
+  if (sentence_encoder_) {
+    const std::vector<CaptionFeatures> features = encode_captions(*sentence_encoder_, {clause}, config().sentence->max_tokens);
+    return repertoire_coverage(repertoire_, clause, features.front().sentence);
+  }
   return moddm::clause_coverage(clause, vocabulary_, word_counts_, lexicon_);
 }
 
@@ -394,6 +420,7 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
       if (!empty) std::fill(rows.begin(), rows.begin() + n, &caption.front());
       both_of.push_back(model_->denoiser->prepare(model_->condition_sentences(rows)));
       unconditional.push_back(empty);
+      if (!empty) result.coverage.push_back(repertoire_coverage(repertoire_, segment.prompt, caption.front().sentence));
       continue;
     }
     Encoded encoded = encode_prompt(segment.prompt);

@@ -13,6 +13,7 @@
 
 #include "models/denoiser.h"
 #include "models/diffusion_sampler.h"
+#include "models/repertoire.h"
 #include "models/sentence_condition.h"
 #include "models/text_encoder.h"
 #include "models/vqvae.h"
@@ -165,12 +166,16 @@ class MotionGenerator {
   std::vector<TimelineWindow> plan_windows(const GenerationRequest& request) const;
 
   // The caption as the model reads it; punctuation the vocabulary lacks is left out ("walks forward." reads as
-  // "walks forward"), other unknown words are mapped through WordNet or read as <unk>.
+  // "walks forward"), other unknown words are mapped through WordNet or read as <unk>. Nothing for a model that
+  // reads sentences (its encoder reads every word as written).
   Encoded encode_prompt(const std::string& prompt) const;
   // How well the model knows the content words of each clause of `prompt` (split as plan_segments splits it),
-  // from the training-caption counts in diffusion.json ("training"."word_counts").
+  // from the training-caption counts in diffusion.json ("training"."word_counts"); for a model that reads
+  // sentences, how near each clause is to its repertoire instead.
   std::vector<ClauseCoverage> coverage(const std::string& prompt) const;
   ClauseCoverage clause_coverage(const std::string& clause) const;
+  // The encoder's token ids of a caption (a model that reads sentences; empty otherwise).
+  std::vector<int64_t> sentence_token_ids(const std::string& caption) const;
   // Empty for a model exported without them (then the vocabulary's token counts stand in).
   const CaptionWordCounts& word_counts() const { return word_counts_; }
   // Whole tokens for a duration (seconds * fps / frames_per_token, rounded, at least 1); throws
@@ -207,6 +212,7 @@ class MotionGenerator {
   MaskAndReplaceSchedule schedule_;
   const WordNetLexicon* lexicon_ = nullptr;  // null when WordNet is not installed: unknown words stay <unk>
   std::shared_ptr<SentenceEncoder> sentence_encoder_;  // a model that reads sentences: the encoder it was trained with
+  Repertoire repertoire_;                              // ... and what it was trained on
 };
 
 // The model directory used when none is given: $MODDM_MODEL, else <source tree>/models/default.

@@ -192,7 +192,11 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
                                limits["min_tokens"] = c.min_tokens;
                                limits["max_tokens"] = c.denoiser.max_tokens;
                                limits["frames_per_token"] = c.frames_per_token;
+                               // What the text encoder reads of one caption: words of the model's vocabulary, or
+                               // the sentence encoder's tokens ([CLS] and [SEP] included).
+                               limits["max_words"] = c.sentence ? c.sentence->max_tokens : c.text.max_words;
                                d["limits"] = limits;
+                               d["reads_sentences"] = c.sentence.has_value();
                                const moddm::SamplingOptions defaults = g.generator->default_sampling();
                                py::dict sampling;
                                sampling["guidance"] = defaults.guidance;
@@ -236,6 +240,9 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
       .def("encode_prompt", [](const PyGenerator& g, const std::string& prompt) {
         return g.generator->encode_prompt(prompt).ids;
       }, py::arg("prompt"), "the word ids the text encoder reads for one caption (no clause splitting)")
+      .def("sentence_token_ids", [](const PyGenerator& g, const std::string& caption) {
+        return g.generator->sentence_token_ids(caption);
+      }, py::arg("caption"), "the sentence encoder's token ids of one caption, uncut (empty for a model with its own vocabulary)")
       .def("coverage", [](const PyGenerator& g, const std::string& prompt) {
         return coverage_list(g.generator->coverage(prompt));
       }, py::arg("prompt"), "how well the model knows the content words of each clause of `prompt` (as last_coverage)")

@@ -157,6 +157,7 @@ std::vector<std::string> coverage_messages(const ClauseCoverage& clause) {
   std::vector<std::string> out;
   for (const WordCoverage& w : clause.words)
     if (!w.message.empty()) out.push_back(w.message);
+  if (clause.repertoire && !clause.repertoire->message.empty()) out.push_back(clause.repertoire->message);
   return out;
 }
 
@@ -165,7 +166,13 @@ nlohmann::json to_json(const ClauseCoverage& clause) {
   for (const WordCoverage& w : clause.words)
     words.push_back({{"word", w.word}, {"tag", w.tag}, {"read_as", w.read_as}, {"how", w.how}, {"captions", w.captions},
                      {"level", w.level}, {"action", w.action}, {"severity", w.severity}, {"message", w.message}});
-  return {{"prompt", clause.prompt}, {"captions", clause.captions}, {"words", words}};
+  nlohmann::json j = {{"prompt", clause.prompt}, {"captions", clause.captions}, {"words", words}};
+  if (const auto& r = clause.repertoire)
+    j["repertoire"] = {{"similarity", r->similarity},       {"support", r->support},
+                       {"min_similarity", r->min_similarity}, {"min_support", r->min_support},
+                       {"outside", r->outside},             {"nearest", r->nearest},
+                       {"severity", r->outside ? "warning" : ""}, {"message", r->message}};
+  return j;
 }
 
 }  // namespace moddm

@@ -4,6 +4,7 @@
 #pragma once
 #include <cstdint>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -50,10 +51,24 @@ struct WordCoverage {
   std::string message;   // what to tell the user ("" for a common word)
 };
 
+// For a model that reads sentences (and so reads every word): how near a clause is to what it was trained on. A
+// clause is outside when fewer than min_support training recordings have a caption whose sentence embedding is at
+// least min_similarity near the clause's: the model then makes some other motion.
+struct RepertoireReport {
+  double similarity = 0;     // cosine similarity to the nearest training caption
+  int64_t support = 0;       // training recordings with a caption at least min_similarity near
+  double min_similarity = 0;
+  int64_t min_support = 0;
+  bool outside = false;
+  std::vector<std::string> nearest;  // the nearest training captions of what the model knows well, nearest first
+  std::string message;               // what to tell the user ("" when the clause is within the repertoire)
+};
+
 struct ClauseCoverage {
   std::string prompt;               // the clause as the model reads it
   std::vector<WordCoverage> words;  // its content words in order, and unseen prepositions ("down", "into")
   int64_t captions = 0;             // training captions the counts cover (0: the model has none, see below)
+  std::optional<RepertoireReport> repertoire;  // a model that reads sentences: instead of the words
 };
 
 // The content words of `clause` with their coverage. Without caption counts (models exported before they were
@@ -62,11 +77,12 @@ struct ClauseCoverage {
 ClauseCoverage clause_coverage(const std::string& clause, const Vocabulary& vocabulary, const CaptionWordCounts& counts,
                                const WordNetLexicon* lexicon);
 
-// The messages of the words that have one, in order.
+// The messages of the words that have one, in order, and the repertoire's.
 std::vector<std::string> coverage_messages(const ClauseCoverage& clause);
 
 // {"prompt", "captions", "words": [{"word", "tag", "read_as", "how", "captions", "level", "action", "severity",
-// "message"}]}
+// "message"}]}, plus "repertoire": {"similarity", "support", "min_similarity", "min_support", "outside", "nearest",
+// "severity", "message"} for a model that reads sentences.
 nlohmann::json to_json(const ClauseCoverage& clause);
 
 }  // namespace moddm

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <set>
 #include <sstream>
 #include <stdexcept>
 
@@ -158,6 +159,30 @@ TextCondition TokenBatch::condition(MotionDiffusion& model, const CaptionFeature
   return model->condition_sentences(rows, drop);
 }
 
+Repertoire build_repertoire(const std::vector<TokenClip>& train, const std::vector<TokenClip>& val,
+                            const CaptionFeatureTable& captions, const std::function<void(const std::string&)>& log,
+                            double min_similarity, int64_t min_support) {
+  std::vector<std::string> texts, recordings;
+  for (const TokenClip& clip : train)
+    for (const Caption& caption : clip.captions) {
+      texts.push_back(caption.text);
+      recordings.push_back(recording_of_clip(clip.id));
+    }
+  Repertoire repertoire = Repertoire::build(texts, recordings, captions, min_similarity, min_support);
+  std::set<std::string> val_texts;
+  for (const TokenClip& clip : val)
+    for (const Caption& caption : clip.captions) val_texts.insert(caption.text);
+  std::vector<torch::Tensor> sentences;
+  for (const std::string& text : val_texts)
+    if (const int64_t row = captions.find(text); row >= 0) sentences.push_back(captions[size_t(row)].sentence);
+  if (log && !sentences.empty())
+    log("repertoire: " + std::to_string(repertoire.size()) + " training captions; " +
+        format_figure(100.0 * repertoire.outside_share(torch::stack(sentences)), 3) + " % of the " +
+        std::to_string(sentences.size()) + " distinct validation captions fall outside it (fewer than " +
+        std::to_string(min_support) + " recordings at similarity " + format_figure(min_similarity, 3) + ")");
+  return repertoire;
+}
+
 nlohmann::json DiffusionValidation::to_json() const {
   return {{"loss", loss}, {"vb", vb}, {"aux", aux}, {"samples", samples}};
 }
@@ -304,6 +329,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
         " from " + encoder_dir);
   }
   const CaptionFeatureTable* captions = config.sentence ? &caption_table : nullptr;
+  if (captions && ranks.is_main()) build_repertoire(train_clips, val_clips, caption_table, log).save(o.model_dir);
   if (config.denoiser.num_codes != tokenizer.codebook_size())
     throw std::runtime_error((initial ? "--init-from " + o.init_from : "checkpoint " + checkpoint.path()) +
                              " was trained on a VQ-VAE of " + std::to_string(config.denoiser.num_codes) +

@@ -65,6 +65,13 @@ TokenBatch make_batch(const std::vector<TokenClip>& clips, const std::vector<con
 // Replaces each word id by <unk> with probability `share` (word dropout).
 void drop_words(std::vector<std::vector<int64_t>>& word_ids, double share, std::mt19937_64& rng);
 
+// The repertoire of a model that reads sentences: the training clips' captions with their recordings, their
+// features taken from `captions`. Logs how many of the validation clips' captions it calls outside.
+Repertoire build_repertoire(const std::vector<TokenClip>& train, const std::vector<TokenClip>& val,
+                            const CaptionFeatureTable& captions, const std::function<void(const std::string&)>& log,
+                            double min_similarity = Repertoire::kDefaultMinSimilarity,
+                            int64_t min_support = Repertoire::kDefaultMinSupport);
+
 struct TrainDiffusionOptions {
   std::string data_dir, model_dir;  // model_dir must hold a trained vqvae
   DiffusionConfig config;           // text.vocab_size is set from the built vocabulary

@@ -86,9 +86,31 @@ TEST_F(TrainSentenceDiffusion, TrainsResumesAndGeneratesFromUnseenSentences) {
   EXPECT_TRUE(torch::equal(out.tokens, generator->generate(req).tokens)) << "deterministic for a seed";
   req.prompt = "";
   EXPECT_EQ(generator->generate(req).tokens.size(1), 12) << "unconditional";
-  req.prompt = "walks slowly, then jumps up";
+  req.prompt = "walks slowly, then plays the guitar";
   req.seconds = 6.0;
-  EXPECT_EQ(generator->generate(req).segments.size(), 2u);
+  const GenerationResult chained = generator->generate(req);
+  ASSERT_EQ(chained.segments.size(), 2u);
+  // What it knows, per clause: ten training recordings of each caption, none of a guitar.
+  ASSERT_EQ(chained.coverage.size(), 2u);
+  ASSERT_TRUE(chained.coverage[0].repertoire && chained.coverage[1].repertoire);
+  EXPECT_FALSE(chained.coverage[0].repertoire->outside) << chained.coverage[0].repertoire->message;
+  EXPECT_EQ(chained.coverage[0].repertoire->support, 10);
+  const RepertoireReport& guitar = *chained.coverage[1].repertoire;
+  EXPECT_TRUE(guitar.outside);
+  EXPECT_LT(guitar.similarity, Repertoire::kDefaultMinSimilarity);
+  EXPECT_NE(guitar.message.find("is outside what this model knows"), std::string::npos) << guitar.message;
+  EXPECT_FALSE(guitar.nearest.empty());
+  EXPECT_EQ(coverage_messages(chained.coverage[1]), std::vector<std::string>{guitar.message});
+  EXPECT_TRUE(generator->coverage("a person jumps up").front().repertoire.has_value());
+  EXPECT_TRUE(generator->encode_prompt("a person jumps up").ids.empty()) << "no vocabulary to read words with";
+}
+
+TEST(Repertoire, RecordingOfAClipDropsMirrorSpanAndWindow) {
+  EXPECT_EQ(recording_of_clip("Mdataset-1_walk_normal_001_w2"), "dataset-1_walk_normal_001");
+  EXPECT_EQ(recording_of_clip("dataset-2_run_active_029"), "dataset-2_run_active_029");
+  EXPECT_EQ(recording_of_clip("01_01_s0_w1"), "01_01");
+  EXPECT_EQ(recording_of_clip("M01_01_s1"), "01_01");
+  EXPECT_EQ(recording_of_clip("M"), "M");
 }
 
 TEST_F(TrainSentenceDiffusion, RefusesAnotherEncoderThanItsOwn) {
@@ -96,9 +118,15 @@ TEST_F(TrainSentenceDiffusion, RefusesAnotherEncoderThanItsOwn) {
   train_diffusion(sentence_options(s, 20));
   std::ifstream in(s.model / kDiffusionManifest);
   nlohmann::json manifest = nlohmann::json::parse(in);
+  const std::string condition_hash = manifest["config"]["sentence_condition"]["encoder"]["safetensors_sha256"];
   manifest["config"]["sentence_condition"]["encoder"]["safetensors_sha256"] = std::string(64, '0');
   model_file::write_manifest(s.model.string(), kDiffusionManifest, manifest);
   const std::string error = error_of([&] { MotionGenerator::load(s.model.string()); });
+  fs::remove(s.model / Repertoire::kManifest);
+  manifest["config"]["sentence_condition"]["encoder"]["safetensors_sha256"] = condition_hash;
+  model_file::write_manifest(s.model.string(), kDiffusionManifest, manifest);
+  const std::string no_repertoire = error_of([&] { MotionGenerator::load(s.model.string()); });
+  EXPECT_NE(no_repertoire.find("moddm model repertoire --model"), std::string::npos) << no_repertoire;
   EXPECT_NE(error.find("was trained with the sentence encoder sentence-transformers/all-MiniLM-L6-v2"), std::string::npos)
       << error;
   EXPECT_NE(error.find("fetch_text_encoder.py"), std::string::npos) << error;
