@@ -39,7 +39,15 @@ int main(int argc, char** argv) {
       moddm::MotionDiffusion model = moddm::load_diffusion(dir, vocabulary, manifest);
       torch::NoGradGuard no_grad;
       const int64_t L = generator->tokens_for_seconds(warm.seconds);
-      auto text = model->condition({generator->encode_prompt(warm.prompt).ids, {}});
+      moddm::TextCondition text;
+      std::vector<moddm::CaptionFeatures> caption;
+      if (model->reads_sentences()) {
+        const auto encoder = moddm::SentenceEncoder::load(moddm::find_text_encoder(dir));
+        caption = moddm::encode_captions(*encoder, {warm.prompt}, model->config().sentence->max_tokens);
+        text = model->condition_sentences({&caption.front(), nullptr});
+      } else {
+        text = model->condition({generator->encode_prompt(warm.prompt).ids, {}});
+      }
       auto x = torch::randint(0, generator->config().denoiser.num_codes, {2, L}, torch::kLong);
       auto t = torch::full({2}, T / 2, torch::kLong);
       auto valid = torch::ones({2, L}, torch::kBool);

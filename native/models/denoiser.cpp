@@ -7,16 +7,6 @@
 
 namespace moddm {
 
-namespace {
-
-int64_t get_int(const nlohmann::json& j, const char* key) {
-  if (!j.contains(key) || !j[key].is_number_integer())
-    throw std::runtime_error(std::string("denoiser: config field \"") + key + "\" is missing or not an integer");
-  return j[key].get<int64_t>();
-}
-
-}  // namespace
-
 void DenoiserConfig::validate() const {
   if (num_codes < 2) throw std::invalid_argument("denoiser: needs at least 2 codes");
   if (max_tokens < 1 || steps < 2) throw std::invalid_argument("denoiser: max_tokens must be >= 1 and steps >= 2");
@@ -57,13 +47,13 @@ nlohmann::json DenoiserConfig::to_json() const {
 
 DenoiserConfig DenoiserConfig::from_json(const nlohmann::json& j) {
   DenoiserConfig c;
-  c.num_codes = get_int(j, "num_codes");
-  c.max_tokens = get_int(j, "max_tokens");
-  c.steps = get_int(j, "steps");
-  c.width = get_int(j, "width");
-  c.layers = get_int(j, "layers");
-  c.heads = get_int(j, "heads");
-  c.context_width = get_int(j, "context_width");
+  c.num_codes = model_file::config_int(j, "num_codes", "denoiser");
+  c.max_tokens = model_file::config_int(j, "max_tokens", "denoiser");
+  c.steps = model_file::config_int(j, "steps", "denoiser");
+  c.width = model_file::config_int(j, "width", "denoiser");
+  c.layers = model_file::config_int(j, "layers", "denoiser");
+  c.heads = model_file::config_int(j, "heads", "denoiser");
+  c.context_width = model_file::config_int(j, "context_width", "denoiser");
   c.dropout = j.value("dropout", 0.0);
   c.validate();
   return c;

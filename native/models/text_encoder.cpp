@@ -10,12 +10,6 @@ namespace moddm {
 
 namespace {
 
-int64_t get_int(const nlohmann::json& j, const char* key, const char* what) {
-  if (!j.contains(key) || !j[key].is_number_integer())
-    throw std::runtime_error(std::string(what) + ": config field \"" + key + "\" is missing or not an integer");
-  return j[key].get<int64_t>();
-}
-
 TextCondition pad_condition(const TextCondition& c, int64_t length) {
   const int64_t extra = length - c.features.size(1);
   if (extra == 0) return c;
@@ -57,12 +51,12 @@ nlohmann::json TextEncoderConfig::to_json() const {
 TextEncoderConfig TextEncoderConfig::from_json(const nlohmann::json& j) {
   const char* what = "text encoder";
   TextEncoderConfig c;
-  c.vocab_size = get_int(j, "vocab_size", what);
-  c.width = get_int(j, "width", what);
-  c.layers = get_int(j, "layers", what);
-  c.heads = get_int(j, "heads", what);
-  c.max_words = get_int(j, "max_words", what);
-  c.null_tokens = get_int(j, "null_tokens", what);
+  c.vocab_size = model_file::config_int(j, "vocab_size", what);
+  c.width = model_file::config_int(j, "width", what);
+  c.layers = model_file::config_int(j, "layers", what);
+  c.heads = model_file::config_int(j, "heads", what);
+  c.max_words = model_file::config_int(j, "max_words", what);
+  c.null_tokens = model_file::config_int(j, "null_tokens", what);
   c.dropout = j.value("dropout", 0.0);
   c.validate();
   return c;
