@@ -120,7 +120,7 @@ def main(argv):
         for k, index in enumerate(chosen):
             caption = test.captions(clips[index])[0]["text"]
             captions.append(caption)
-            features = generator.generate(caption, args.seconds, steps=args.steps, guidance=args.guidance,
+            features = generator.generate(caption, seconds=args.seconds, steps=args.steps, guidance=args.guidance,
                                           seed=args.seed + k, count=args.variations)
             generated += [hit(action, measures(generator.joints(f))) for f in features]
         rows[action] = {"generated_hit_rate": float(np.mean(generated)), "generated": len(generated),

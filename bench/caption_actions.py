@@ -160,7 +160,7 @@ def main(argv):
         out = {"cmu": {}, "paraphrases": {}, "rewrites": [], "outside": {}, "in_repertoire_flagged": []}
         per_family = {f: [] for f in FAMILY_WORDS}
         for k, (caption, family, _, seconds) in enumerate(cmu):
-            features = generator.generate(caption, seconds, seed=args.seed + k, count=args.variations)
+            features = generator.generate(caption, seconds=seconds, seed=args.seed + k, count=args.variations)
             per_family[family] += [passes(family, generator.joints(f)) for f in features]
         every = sum(per_family.values(), [])
         for family, results in per_family.items():
@@ -172,7 +172,7 @@ def main(argv):
         for family, prompts in PARAPHRASES.items():
             results = []
             for k, prompt in enumerate(prompts):
-                features = generator.generate(prompt, 5.0, seed=args.seed + k, count=args.paraphrase_variations)
+                features = generator.generate(prompt, seconds=5.0, seed=args.seed + k, count=args.paraphrase_variations)
                 results += [passes(family, generator.joints(f)) for f in features]
                 out["rewrites"] += [f"{m['word']} -> {m['mapped_to'] or '<unk>'}" for m in generator.last_word_mappings]
             out["paraphrases"][family] = rate(results)

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "../motion/input_files.h"
 #include "models/model_file.h"
 #include "models/motion_generator.h"
 #include "tiny_setup.h"
@@ -17,21 +18,14 @@ namespace fs = std::filesystem;
 namespace moddm {
 namespace {
 
+using moddm::testing::error_of;
+
 const fs::path kEncoder = fs::path(MODDM_SOURCE_DIR) / "models" / "text_encoder";
 
 TrainDiffusionOptions sentence_options(const TinySetup& s, int64_t iterations) {
   TrainDiffusionOptions o = s.options(iterations);
   o.text_encoder = kEncoder.string();
   return o;
-}
-
-std::string error_of(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const std::exception& e) {
-    return e.what();
-  }
-  return "";
 }
 
 class TrainSentenceDiffusion : public ::testing::Test {

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Rebuilds models/default (v4) from the Bandai-Namco and CMU x HumanML3D archives (about 75 minutes of training on
+# two CPU cores, plus the set's preparation and the captions' encoding).
+#   models/default/reproduce.sh [BANDAI_ARCHIVE] [CMU_ARCHIVE] [WORK_DIR]
+set -euo pipefail
+repo="$(cd "$(dirname "$0")/../.." && pwd)"
+bandai="${1:-$repo/../shared/data/bandai-namco-motion.tar.xz}"
+cmu="${2:-$repo/../shared/data/cmu-humanml3d.tar.xz}"
+work="${3:-$HOME/.cache/moddm-reproduce-v4}"
+moddm="$repo/build/native/cli/moddm"
+/usr/bin/python3 "$repo/scripts/fetch_text_encoder.py"  # the pinned all-MiniLM-L6-v2 into models/text_encoder
+mkdir -p "$work/run"
+[ -d "$work/bandai-namco-motion" ] || tar xJf "$bandai" -C "$work"
+[ -d "$work/cmu-humanml3d" ] || tar xJf "$cmu" -C "$work"
+"$moddm" prepare "bandai=$work/bandai-namco-motion" "cmu=$work/cmu-humanml3d" "$work/data"
+# v3's tokenizer (models/default), unchanged: its codes are what the diffusion learns.
+cp "$repo/models/default/vqvae.json" "$repo/models/default/vqvae.pt" "$work/run/"
+export OPENBLAS_NUM_THREADS=1
+train=("$moddm" train diffusion --data "$work/data" --model "$work/run" --text-encoder "$repo/models/text_encoder"
+       --source-weights bandai=0.65,cmu=0.35 --layers 3 --steps 50 --warmup 200 --lr 4e-4 --seed 1234 --threads 2
+       --val-every 250 --checkpoint-every 250)
+# Begun on a 5,000-step schedule and shortened twice to fit the time at hand: resumed at step 563 on a 4,000-step
+# schedule and at step 1,030 on a 3,500-step one (each resume moves the learning rate a little down the new curve),
+# and stopped at step 2,847, after validation had not improved since step 2,250 (the step kept).
+"${train[@]}" --iterations 5000 --stop-after 563
+"${train[@]}" --iterations 4000 --stop-after 1030 --resume
+"${train[@]}" --iterations 3500 --stop-after 2847 --resume
+# Guidance 2 won the validation sweep (2, 3, 4, 6; docs/RESULTS.md). The VQ-VAE files are v3's own.
+"$moddm" model export --model "$work/run" --out "$repo/models/v4" --half --guidance 2
+cp "$repo/models/default/vqvae.json" "$repo/models/v4/vqvae.json"
