@@ -5,7 +5,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import numpy as np  # noqa: E402
-from harness import (MODEL_DIR, PREFERENCES as preferences, Suite, compat, fixture_features,  # noqa: E402
+from harness import (MODEL_DIR, PREFERENCES as preferences, SOURCE_DIR, Suite, compat, fixture_features,  # noqa: E402
                      have_generator, mixamo_rig, native, world_heads)
 
 from moddm import generation, keying  # noqa: E402
@@ -238,6 +238,18 @@ def test_coverage_warning_reaches_the_report():
     print(f"  {report}")
 
 
+def test_repertoire_report_of_a_model_that_reads_sentences():
+    v4 = os.path.join(SOURCE_DIR, "models", "v4")
+    generation.generate(generation.Request("a person walks forward, then rides a bicycle", seconds=6.0, steps=5), v4)
+    report = generation.word_report(v4)
+    assert report.startswith('warning: "a person rides a bicycle" is outside what this model knows'), report
+    assert "Nearest things it can do:" in report and "walks forward" not in report.split("bicycle")[0], report
+    assert generation.report_level(report) == 'WARNING'
+    generation.generate(generation.Request("someone strolls along, then jogs ahead", seconds=6.0, steps=5), v4)
+    assert generation.word_report(v4) == "", generation.word_report(v4)
+    print(f"  {report[:160]}...")
+
+
 def test_cancel_through_progress():
     calls = []
 
@@ -260,7 +272,8 @@ for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_e
              test_preset_mappings):
     suite.run(test)
 for test in (test_generated_motion_keys_reproduce_joints, test_generate_operator_variations,
-             test_unknown_words_reported, test_coverage_warning_reaches_the_report, test_cancel_through_progress):
+             test_unknown_words_reported, test_coverage_warning_reaches_the_report,
+             test_repertoire_report_of_a_model_that_reads_sentences, test_cancel_through_progress):
     if have_generator():
         suite.run(test)
     else:
