@@ -100,7 +100,9 @@ fuzz_target(model_dir ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp 
             ${native}/models/weight_archive.cpp)
 target_link_libraries(fuzz_model_dir PRIVATE ${TORCH_LIBRARIES})
 file(GLOB text_sources ${native}/text/*.cpp)
-fuzz_target(diffusion_dir ${native}/models/motion_generator.cpp ${native}/models/text_encoder.cpp
+fuzz_target(diffusion_dir ${native}/models/motion_generator.cpp ${native}/models/motion_diffusion.cpp
+            ${native}/models/timeline.cpp ${native}/models/sentence_condition.cpp ${native}/models/sentence_encoder.cpp
+            ${native}/models/repertoire.cpp ${native}/models/text_encoder.cpp
             ${native}/models/denoiser.cpp ${native}/models/diffusion_sampler.cpp ${native}/models/diffusion_schedule.cpp
             ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp
             ${native}/models/weight_archive.cpp
