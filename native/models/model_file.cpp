@@ -34,6 +34,19 @@ bool all_finite(const torch::Tensor& t) {
   return true;
 }
 
+// A damaged archive can describe a view that reaches past its storage (found by fuzz_model_dir); reading it
+// would fail deep inside ATen.
+bool fits_its_storage(const torch::Tensor& t) {
+  if (!t.defined() || t.numel() == 0) return true;
+  if (!t.has_storage() || t.storage_offset() < 0) return false;
+  int64_t last = t.storage_offset();
+  for (int64_t d = 0; d < t.dim(); ++d) {
+    if (t.stride(d) < 0) return false;
+    last += (t.size(d) - 1) * t.stride(d);
+  }
+  return (last + 1) * int64_t(t.element_size()) <= int64_t(t.storage().nbytes());
+}
+
 void rename_into_place(const std::string& tmp, const std::string& path) {
   std::error_code ec;
   fs::rename(tmp, path, ec);
@@ -125,6 +138,8 @@ TensorMap load_tensors(const std::string& path) {
     for (const std::string& key : archive.keys()) {
       torch::Tensor t;
       archive.read(key, t);
+      if (!fits_its_storage(t))
+        throw std::runtime_error("tensor '" + key + "' has sizes and strides that reach past its storage");
       out[key] = t;
     }
   } catch (const c10::Error& e) {

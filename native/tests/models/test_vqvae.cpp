@@ -454,19 +454,22 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
   EXPECT_NE(load_error().find("no model manifest"), std::string::npos) << load_error();
 }
 
-// fuzz_model_dir found a damaged archive that failed in TorchScript's type parser with a torch::jit::ErrorReport
-// ("Unknown type name '__tor'"), which escaped the loader's handling of c10::Error.
-TEST(ModelFile, DamagedArchiveFoundByTheFuzzerIsACorruptFileError) {
-  std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds/model_dir/regression_jit_error_report", std::ios::binary);
-  const std::string input((std::istreambuf_iterator<char>(in)), {});
-  const size_t marker = input.find("\n#WEIGHTS\n");
-  ASSERT_NE(marker, std::string::npos);
-  fs::path dir = temp_dir("fuzzed");
-  std::ofstream(dir / kVqManifest, std::ios::binary) << input.substr(0, marker);
-  std::ofstream(dir / kVqWeights, std::ios::binary) << input.substr(marker + 10);
-  const std::string error = error_of([&] { MotionTokenizer::load(dir.string()); });
-  EXPECT_NE(error.find((dir / kVqWeights).string() + " is truncated or corrupt"), std::string::npos) << error;
-  fs::remove_all(dir);
+// Damaged archives fuzz_model_dir found: one failed in TorchScript's type parser with a torch::jit::ErrorReport
+// ("Unknown type name '__tor'"), which escaped the loader's handling of c10::Error; one holds a tensor whose strides
+// reach past its storage, which ATen refused only when the loader read its values.
+TEST(ModelFile, DamagedArchivesFoundByTheFuzzerAreCorruptFileErrors) {
+  for (const char* seed : {"regression_jit_error_report", "regression_strides_past_storage"}) {
+    std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds/model_dir" / seed, std::ios::binary);
+    const std::string input((std::istreambuf_iterator<char>(in)), {});
+    const size_t marker = input.find("\n#WEIGHTS\n");
+    ASSERT_NE(marker, std::string::npos) << seed;
+    fs::path dir = temp_dir("fuzzed");
+    std::ofstream(dir / kVqManifest, std::ios::binary) << input.substr(0, marker);
+    std::ofstream(dir / kVqWeights, std::ios::binary) << input.substr(marker + 10);
+    const std::string error = error_of([&] { MotionTokenizer::load(dir.string()); });
+    EXPECT_NE(error.find((dir / kVqWeights).string() + " is truncated or corrupt"), std::string::npos) << seed << ": " << error;
+    fs::remove_all(dir);
+  }
 }
 
 // The size known before building is what the built network holds, so the limit on it is a limit on memory.
