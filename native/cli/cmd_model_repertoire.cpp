@@ -1,19 +1,22 @@
 // `moddm model repertoire`: (re)builds what a model that reads sentences knows from the prepared set it was
 // trained on, for telling the prompts it can follow from the others.
 #include <cstdio>
+#include <filesystem>
 
 #include "cli/command.h"
-#include "dataset/motion_dataset.h"
+#include "dataset/dataset_files.h"
 #include "models/motion_generator.h"
 #include "training/train_diffusion.h"
 
+namespace fs = std::filesystem;
+
 namespace {
 
+// The split's clips with their captions (texts/<id>.txt); their motion is not needed.
 std::vector<moddm::TokenClip> caption_clips(const std::string& data_dir, const std::string& split) {
-  moddm::MotionDatasetOptions options;
   std::vector<moddm::TokenClip> clips;
-  const moddm::MotionDataset set = moddm::MotionDataset::load(data_dir, split, options);
-  for (size_t i = 0; i < set.size(); ++i) clips.push_back({set.clip(i).id, {}, set.clip(i).captions});
+  for (const std::string& id : moddm::read_split_ids(data_dir, split))
+    clips.push_back({id, {}, moddm::read_captions((fs::path(data_dir) / "texts" / (id + ".txt")).string())});
   return clips;
 }
 

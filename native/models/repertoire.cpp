@@ -79,7 +79,6 @@ Repertoire Repertoire::build(const std::vector<std::string>& captions, const std
 }
 
 void Repertoire::save(const std::string& dir) const {
-  std::vector<bool> well_known = well_known_;
   nlohmann::json m = {{"format", kFormat},
                       {"format_version", kFormatVersion},
                       {"weights", kTensors},
@@ -88,7 +87,7 @@ void Repertoire::save(const std::string& dir) const {
                       {"recordings", recordings_},
                       {"captions", captions_},
                       {"caption_recording", recording_},
-                      {"well_known", well_known}};
+                      {"well_known", well_known_}};
   fs::create_directories(dir);
   model_file::save_tensors((fs::path(dir) / kTensors).string(), {{"sentences", sentences_.to(torch::kHalf)}});
   model_file::write_manifest(dir, kManifest, m);

@@ -124,12 +124,11 @@ TextCondition SentenceConditionImpl::null_condition(int64_t batch) const {
 TextCondition SentenceConditionImpl::forward(const std::vector<const CaptionFeatures*>& captions,
                                              const std::vector<bool>& drop) {
   const int64_t B = int64_t(captions.size());
-  auto use_null = torch::zeros({B}, torch::kBool);
+  std::vector<bool> null_row(captions.size());
   int64_t longest = 0;
-  for (int64_t b = 0; b < B; ++b) {
-    const bool null = captions[size_t(b)] == nullptr || (!drop.empty() && drop[size_t(b)]);
-    use_null[b] = null;
-    if (!null) longest = std::max(longest, captions[size_t(b)]->tokens.size(0));
+  for (size_t b = 0; b < size_t(B); ++b) {
+    null_row[b] = captions[b] == nullptr || (!drop.empty() && drop[b]);
+    if (!null_row[b]) longest = std::max(longest, captions[b]->tokens.size(0));
   }
   TextCondition null = null_condition(B);
   if (longest == 0) return null;
@@ -138,8 +137,12 @@ TextCondition SentenceConditionImpl::forward(const std::vector<const CaptionFeat
   auto sentences = torch::zeros({B, config_.encoder_width});
   auto valid = torch::zeros({B, longest + 1}, torch::kBool);
   valid.narrow(1, 0, 1).fill_(true);
+  auto use_null = torch::zeros({B}, torch::kBool);
   for (int64_t b = 0; b < B; ++b) {
-    if (use_null[b].item<bool>()) continue;
+    if (null_row[size_t(b)]) {
+      use_null[b] = true;
+      continue;
+    }
     const CaptionFeatures& c = *captions[size_t(b)];
     const int64_t n = c.tokens.size(0);
     tokens[b].narrow(0, 0, n).copy_(c.tokens);

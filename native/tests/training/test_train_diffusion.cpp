@@ -16,20 +16,6 @@ namespace fs = std::filesystem;
 namespace moddm {
 namespace {
 
-std::vector<double> validation_losses(const fs::path& csv) {
-  std::ifstream in(csv);
-  std::string line;
-  std::getline(in, line);
-  std::vector<double> out;
-  while (std::getline(in, line)) {
-    std::vector<std::string> cols;
-    std::stringstream ss(line);
-    for (std::string c; std::getline(ss, c, ',');) cols.push_back(c);
-    if (cols.size() > 5 && !cols[5].empty()) out.push_back(std::stod(cols[5]));
-  }
-  return out;
-}
-
 TEST(TrainDiffusion, ShortRunLowersTheLossAndWritesAModel) {
   TinySetup s;
   TrainDiffusionResult r = train_diffusion(s.options(120));

@@ -5,7 +5,6 @@
 
 #include <filesystem>
 #include <fstream>
-#include <sstream>
 
 #include "../motion/input_files.h"
 #include "models/model_file.h"
@@ -47,14 +46,7 @@ TEST_F(TrainSentenceDiffusion, TrainsResumesAndGeneratesFromUnseenSentences) {
   o.text_encoder.clear();  // the checkpoint names its encoder; the shipped one is found
   TrainDiffusionResult r = train_diffusion(o);
   EXPECT_EQ(r.step, 60);
-  std::ifstream csv(s.model / kDiffusionTrainLog);
-  std::vector<double> val;
-  for (std::string line; std::getline(csv, line);) {
-    std::vector<std::string> cols;
-    std::stringstream ss(line);
-    for (std::string c; std::getline(ss, c, ',');) cols.push_back(c);
-    if (cols.size() > 5 && !cols[5].empty() && cols[0] != "step") val.push_back(std::stod(cols[5]));
-  }
+  const std::vector<double> val = validation_losses(s.model / kDiffusionTrainLog);
   ASSERT_EQ(val.size(), 3u) << "validations at steps 20, 40 and 60, none repeated by the resume";
   EXPECT_LT(val.back(), 0.8 * val.front());
 

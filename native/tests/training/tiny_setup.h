@@ -6,7 +6,9 @@
 #include <filesystem>
 #include <fstream>
 #include <random>
+#include <sstream>
 #include <string>
+#include <vector>
 #include <unistd.h>
 
 #include "models/vqvae.h"
@@ -16,6 +18,21 @@
 namespace moddm {
 
 namespace fs = std::filesystem;
+
+// The validation losses of a training log (train_diffusion.csv), in step order.
+inline std::vector<double> validation_losses(const fs::path& csv) {
+  std::ifstream in(csv);
+  std::string line;
+  std::getline(in, line);
+  std::vector<double> out;
+  while (std::getline(in, line)) {
+    std::vector<std::string> cols;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) cols.push_back(c);
+    if (cols.size() > 5 && !cols[5].empty()) out.push_back(std::stod(cols[5]));
+  }
+  return out;
+}
 
 // A tiny prepared dataset (HumanML3D layout) whose two captions describe two distinct motions, and a tiny
 // VQ-VAE with an initialised codebook next to it.
