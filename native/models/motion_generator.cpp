@@ -216,7 +216,9 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
       if (!empty) std::fill(rows.begin(), rows.begin() + n, &caption.front());
       both_of.push_back(model_->denoiser->prepare(model_->condition_sentences(rows)));
       unconditional.push_back(empty);
-      if (!empty) result.coverage.push_back(repertoire_coverage(repertoire_, segment.prompt, caption.front().sentence));
+      // One entry per segment; an empty caption has nothing to match.
+      result.coverage.push_back(empty ? ClauseCoverage{segment.prompt, {}, 0, std::nullopt}
+                                      : repertoire_coverage(repertoire_, segment.prompt, caption.front().sentence));
       continue;
     }
     Encoded encoded = encode_prompt(segment.prompt);
