@@ -39,12 +39,19 @@ bool all_finite(const torch::Tensor& t) {
 bool fits_its_storage(const torch::Tensor& t) {
   if (!t.defined() || t.numel() == 0) return true;
   if (!t.has_storage() || t.storage_offset() < 0) return false;
+  // A damaged archive can hold sizes and strides whose products overflow 64 bits: every step is checked.
   int64_t last = t.storage_offset();
   for (int64_t d = 0; d < t.dim(); ++d) {
-    if (t.stride(d) < 0) return false;
-    last += (t.size(d) - 1) * t.stride(d);
+    int64_t reach = 0;
+    if (t.stride(d) < 0 || __builtin_mul_overflow(t.size(d) - 1, t.stride(d), &reach) ||
+        __builtin_add_overflow(last, reach, &last))
+      return false;
   }
-  return (last + 1) * int64_t(t.element_size()) <= int64_t(t.storage().nbytes());
+  int64_t end_byte = 0;
+  if (__builtin_add_overflow(last, int64_t(1), &last) ||
+      __builtin_mul_overflow(last, int64_t(t.element_size()), &end_byte))
+    return false;
+  return end_byte <= int64_t(t.storage().nbytes());
 }
 
 void rename_into_place(const std::string& tmp, const std::string& path) {

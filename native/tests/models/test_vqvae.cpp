@@ -456,9 +456,11 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
 
 // Damaged archives fuzz_model_dir found: one failed in TorchScript's type parser with a torch::jit::ErrorReport
 // ("Unknown type name '__tor'"), which escaped the loader's handling of c10::Error; one holds a tensor whose strides
-// reach past its storage, which ATen refused only when the loader read its values.
+// reach past its storage, which ATen refused only when the loader read its values; one has a stride of 2^62, whose
+// product with the size overflowed 64 bits in the loader's own check.
 TEST(ModelFile, DamagedArchivesFoundByTheFuzzerAreCorruptFileErrors) {
-  for (const char* seed : {"regression_jit_error_report", "regression_strides_past_storage"}) {
+  for (const char* seed :
+       {"regression_jit_error_report", "regression_strides_past_storage", "regression_stride_overflow"}) {
     std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds/model_dir" / seed, std::ios::binary);
     const std::string input((std::istreambuf_iterator<char>(in)), {});
     const size_t marker = input.find("\n#WEIGHTS\n");
