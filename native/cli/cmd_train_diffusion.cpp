@@ -14,7 +14,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "stop-after", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder"})));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder", "caption-balance"})));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -40,6 +40,10 @@ int run(const std::vector<std::string>& argv) {
   o.word_dropout = args.get_double("word-dropout", o.word_dropout);
   if (!(o.word_dropout >= 0.0 && o.word_dropout < 1.0))
     throw std::invalid_argument("--word-dropout must be in [0, 1), got " + std::to_string(o.word_dropout));
+  o.caption_balance = args.get_double("caption-balance", o.caption_balance);
+  if (!(o.caption_balance >= 0.0 && o.caption_balance <= 2.0))
+    throw std::invalid_argument("--caption-balance must be an exponent in [0, 2] (0: off, 0.5: a common choice), got " +
+                                std::to_string(o.caption_balance));
   auto& c = o.config;
   c.denoiser.width = args.get_int("width", int(c.denoiser.width));
   c.denoiser.layers = args.get_int("layers", int(c.denoiser.layers));
@@ -89,7 +93,8 @@ moddm::cli::RegisterCommand reg("train diffusion",
                                 "[--iterations N] [--stop-after STEP (stop there; --resume goes on)] [--resume] [--world-size N --rank R "
                                 "--master HOST:PORT (data-parallel, docs/DISTRIBUTED.md)] [--word-dropout P (share of caption words read as <unk>; "
                                 "0 by default, 0.05-0.1 for a new model)] [--text-encoder DIR (read captions through that frozen sentence encoder, "
-                                "e.g. models/text_encoder, instead of learning a vocabulary)] ...",
+                                "e.g. models/text_encoder, instead of learning a vocabulary)] [--caption-balance E (draw a caption the less often "
+                                "the more training captions mean nearly the same, 1/n^E; 0.5 evens out rare kinds of motion)] ...",
                                 run);
 
 }  // namespace

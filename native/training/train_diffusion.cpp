@@ -4,10 +4,13 @@
 
 #include <ATen/CPUGeneratorImpl.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <numeric>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -109,6 +112,43 @@ std::vector<TokenSegment> make_segments(const std::vector<TokenClip>& clips, con
     }
   }
   return out;
+}
+
+std::vector<double> caption_rarity_weights(const std::vector<TokenSegment>& segments,
+                                           const CaptionFeatureTable& captions, double exponent) {
+  if (!(exponent >= 0)) throw std::invalid_argument("caption balance exponent must be >= 0");
+  if (exponent == 0 || segments.empty()) return std::vector<double>(segments.size(), 1.0);
+  // Counted over distinct captions, weighted by how many segments hold each: a few thousand rows, not segments².
+  std::map<int64_t, int64_t> rows;
+  for (const TokenSegment& s : segments) {
+    if (s.caption_row < 0 || size_t(s.caption_row) >= captions.size())
+      throw std::invalid_argument("caption_rarity_weights: a segment without an encoded caption");
+    ++rows[s.caption_row];
+  }
+  std::vector<torch::Tensor> embeddings;
+  std::vector<float> holders;
+  std::map<int64_t, int64_t> position;
+  for (const auto& [row, count] : rows) {
+    position[row] = int64_t(embeddings.size());
+    embeddings.push_back(captions[size_t(row)].sentence.to(torch::kFloat));
+    holders.push_back(float(count));
+  }
+  const torch::NoGradGuard no_grad;
+  const torch::Tensor e = torch::nn::functional::normalize(torch::stack(embeddings),
+                                                           torch::nn::functional::NormalizeFuncOptions().dim(1));
+  const torch::Tensor held = torch::tensor(holders);
+  torch::Tensor near_count = torch::empty({e.size(0)});
+  constexpr int64_t kChunk = 1024;
+  for (int64_t start = 0; start < e.size(0); start += kChunk) {
+    const int64_t n = std::min(kChunk, e.size(0) - start);
+    const torch::Tensor near = (e.narrow(0, start, n).matmul(e.t()) >= kNearCaptionCosine).to(torch::kFloat);
+    near_count.narrow(0, start, n).copy_(near.matmul(held));
+  }
+  std::vector<double> weights;
+  weights.reserve(segments.size());
+  for (const TokenSegment& s : segments)
+    weights.push_back(std::pow(near_count[position.at(s.caption_row)].item<double>(), -exponent));
+  return weights;
 }
 
 void drop_words(std::vector<std::vector<int64_t>>& word_ids, double share, std::mt19937_64& rng) {
@@ -314,6 +354,9 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     config.frames_per_token = fpt;
   }
   config.validate();
+  if (o.caption_balance > 0 && !config.sentence)
+    throw std::invalid_argument("--caption-balance needs a model that reads sentences (--text-encoder, or --init-from "
+                                "or a checkpoint of such a model): it compares captions by their sentence embeddings");
   // A model that reads sentences: every caption of both splits through the frozen encoder, once.
   CaptionFeatureTable caption_table;
   if (config.sentence) {
@@ -458,16 +501,29 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
 
   model->train();
   std::uniform_int_distribution<size_t> pick(0, train_segments.size() - 1);
-  // With source weights a caption is drawn by its source's share instead; the plain draw keeps older runs' stream.
+  // With source weights or caption balance a caption is drawn by its weight instead; the plain draw keeps older
+  // runs' stream.
+  const bool weighted_draw = !source_weights.empty() || o.caption_balance > 0;
   std::discrete_distribution<size_t> pick_weighted;
-  if (!source_weights.empty()) {
-    std::vector<std::string> segment_sources;
-    for (const TokenSegment& segment : train_segments) segment_sources.push_back(train_set.clip(segment.clip).source);
-    const std::vector<double> weights = source_item_weights(segment_sources, source_weights);
+  if (weighted_draw) {
+    std::vector<double> weights = caption_rarity_weights(train_segments, caption_table, o.caption_balance);
+    if (!source_weights.empty()) {
+      std::vector<std::string> segment_sources;
+      for (const TokenSegment& segment : train_segments) segment_sources.push_back(train_set.clip(segment.clip).source);
+      weights = source_item_weights(segment_sources, source_weights, weights);
+      std::string line = "source weights of the training captions:";
+      for (const auto& [name, w] : source_weights) line += " " + name + " " + format_figure(w, 3);
+      log(line);
+    }
+    if (o.caption_balance > 0) {
+      // How much the balance moved the draw: the weight the most and the least drawn caption get against uniform.
+      const auto [low, high] = std::minmax_element(weights.begin(), weights.end());
+      const double total = std::accumulate(weights.begin(), weights.end(), 0.0), uniform = total / double(weights.size());
+      log("captions balanced by meaning (exponent " + format_figure(o.caption_balance, 3) + ", cosine >= " +
+          format_figure(kNearCaptionCosine, 2) + "): draws from " + format_figure(*low / uniform, 3) + "x to " +
+          format_figure(*high / uniform, 3) + "x a uniform draw");
+    }
     pick_weighted = std::discrete_distribution<size_t>(weights.begin(), weights.end());
-    std::string line = "source weights of the training captions:";
-    for (const auto& [name, w] : source_weights) line += " " + name + " " + format_figure(w, 3);
-    log(line);
   }
   std::uniform_real_distribution<double> unit(0.0, 1.0);
   Trainer::Hooks hooks;
@@ -476,7 +532,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     std::vector<const TokenSegment*> rows;
     std::vector<bool> drop;
     for (int64_t b = 0; b < o.batch; ++b) {
-      rows.push_back(&train_segments[source_weights.empty() ? pick(rng) : pick_weighted(rng)]);
+      rows.push_back(&train_segments[weighted_draw ? pick_weighted(rng) : pick(rng)]);
       drop.push_back(unit(rng) < config.caption_drop);
     }
     TokenBatch batch = make_batch(train_clips, rows, config.denoiser.max_tokens, schedule.mask_index(), rng);

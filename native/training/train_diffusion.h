@@ -62,6 +62,16 @@ struct TokenBatch {
 TokenBatch make_batch(const std::vector<TokenClip>& clips, const std::vector<const TokenSegment*>& segments,
                       int64_t max_tokens, int64_t mask_index, std::mt19937_64& rng);
 
+// Training captions that mean nearly the same as `segment`'s: their sentence embeddings at least this close (cosine).
+// At 0.7, all-MiniLM-L6-v2 groups "a person jumps forward" with other jumps but not with walks.
+constexpr double kNearCaptionCosine = 0.7;
+
+// Sampling weights that draw a caption the less often the more training captions mean nearly the same:
+// 1 / n^exponent, n the segments (itself included) whose captions are within kNearCaptionCosine of its own, so that
+// a few jump captions are not drowned by hundreds of walks. exponent 0: every segment weight 1.
+std::vector<double> caption_rarity_weights(const std::vector<TokenSegment>& segments,
+                                           const CaptionFeatureTable& captions, double exponent);
+
 // Replaces each word id by <unk> with probability `share` (word dropout).
 void drop_words(std::vector<std::vector<int64_t>>& word_ids, double share, std::mt19937_64& rng);
 
@@ -108,8 +118,12 @@ struct TrainDiffusionOptions {
   // vocabulary, as v3.
   std::string text_encoder;
   // Share of the training captions drawn from each source of the prepared set (labels.tsv's dataset column),
-  // uniform within a source; empty: every caption segment equally likely, as before the option.
+  // uniform within a source (or by caption_balance); empty: every caption segment equally likely, as before the option.
   SourceWeights source_weights;
+  // A model that reads sentences: draw its captions by caption_rarity_weights with this exponent (0: off; 0.5
+  // evens out a set whose kinds of motion have very different numbers of captions, without repeating a rare one
+  // as often as a common one).
+  double caption_balance = 0.0;
   std::string command_line;
   ProgressFn progress;
   std::function<void(const std::string&)> log;

@@ -67,18 +67,23 @@ std::map<std::string, double> resolve_source_weights(const MotionDataset& datase
 }
 
 std::vector<double> source_item_weights(const std::vector<std::string>& item_sources,
-                                        const std::map<std::string, double>& resolved) {
-  std::map<std::string, int64_t> count;
-  for (const auto& name : item_sources) ++count[name];
+                                        const std::map<std::string, double>& resolved,
+                                        const std::vector<double>& item_weights) {
+  if (!item_weights.empty() && item_weights.size() != item_sources.size())
+    throw std::invalid_argument("source_item_weights: " + std::to_string(item_weights.size()) + " item weights for " +
+                                std::to_string(item_sources.size()) + " items");
+  auto item_weight = [&](size_t i) { return item_weights.empty() ? 1.0 : item_weights[i]; };
+  std::map<std::string, double> total;
+  for (size_t i = 0; i < item_sources.size(); ++i) total[item_sources[i]] += item_weight(i);
   for (const auto& [name, w] : resolved)
-    if (w > 0 && count[name] == 0)
+    if (w > 0 && !(total[name] > 0))
       throw std::runtime_error("--source-weights gives source '" + name + "' a positive weight but it has nothing "
                                "to sample (no clip or caption long enough)");
   std::vector<double> weights;
   weights.reserve(item_sources.size());
-  for (const auto& name : item_sources) {
-    const auto it = resolved.find(name);
-    weights.push_back(it == resolved.end() ? 0.0 : it->second / static_cast<double>(count[name]));
+  for (size_t i = 0; i < item_sources.size(); ++i) {
+    const auto it = resolved.find(item_sources[i]);
+    weights.push_back(it == resolved.end() ? 0.0 : it->second * item_weight(i) / total[item_sources[i]]);
   }
   return weights;
 }

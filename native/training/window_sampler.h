@@ -23,9 +23,11 @@ SourceWeights parse_source_weights(const std::string& text);
 // one the dataset lacks or leaves one out, or when the dataset records no sources.
 std::map<std::string, double> resolve_source_weights(const MotionDataset& dataset, const SourceWeights& weights);
 // Sampling weights of items (e.g. caption segments) from their sources' names, so that each source gets its
-// resolved weight and its items equal shares of it. Throws when a source with a positive weight has no item.
+// resolved weight and its items shares of it in proportion to `item_weights` (equal shares when empty). Throws
+// when a source with a positive weight has no item (or only items of weight 0).
 std::vector<double> source_item_weights(const std::vector<std::string>& item_sources,
-                                        const std::map<std::string, double>& resolved);
+                                        const std::map<std::string, double>& resolved,
+                                        const std::vector<double>& item_weights = {});
 
 // Random fixed-length windows over a dataset: a window start is drawn uniformly over every valid start of
 // every clip at least `window` rows long, so long clips are sampled in proportion to their length.

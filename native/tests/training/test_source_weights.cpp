@@ -160,6 +160,19 @@ TEST(SourceWeights, ItemWeightsGiveEachSourceItsShare) {
   EXPECT_THROW(source_item_weights({"a"}, {{"a", 0.5}, {"b", 0.5}}), std::runtime_error);
 }
 
+// Item weights (caption balance) share a source's weight among its items; the source's total stays its own.
+TEST(SourceWeights, ItemWeightsShareTheirSourcesWeight) {
+  const std::vector<double> w =
+      source_item_weights({"a", "a", "a", "b"}, {{"a", 0.6}, {"b", 0.4}}, {1.0, 1.0, 2.0, 5.0});
+  ASSERT_EQ(w.size(), 4u);
+  EXPECT_DOUBLE_EQ(w[0], 0.6 / 4);
+  EXPECT_DOUBLE_EQ(w[2], 0.6 / 2);
+  EXPECT_DOUBLE_EQ(w[3], 0.4);
+  EXPECT_THROW(source_item_weights({"a", "b"}, {{"a", 0.5}, {"b", 0.5}}, {1.0, 0.0}), std::runtime_error)
+      << "a source whose items all weigh 0 has nothing to draw";
+  EXPECT_THROW(source_item_weights({"a", "b"}, {{"a", 0.5}, {"b", 0.5}}, {1.0}), std::invalid_argument);
+}
+
 TEST(SourceWeights, SetNormalisationReplacesMeanAndStd) {
   const fs::path dir = make_two_source_dataset("norm");
   MotionDataset ds = MotionDataset::load(dir.string(), "train", no_captions());

@@ -3,6 +3,7 @@
 // encoder, generates from sentences it never saw, and refuses an encoder other than the one it was trained with.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 
@@ -89,6 +90,41 @@ TEST_F(TrainSentenceDiffusion, TrainsResumesAndGeneratesFromUnseenSentences) {
   EXPECT_EQ(coverage_messages(chained.coverage[1]), std::vector<std::string>{guitar.message});
   EXPECT_TRUE(generator->coverage("a person jumps up").front().repertoire.has_value());
   EXPECT_TRUE(generator->encode_prompt("a person jumps up").ids.empty()) << "no vocabulary to read words with";
+}
+
+// Six walks worded differently and one jump: balanced by meaning, the jump is drawn more often than any walk. A
+// model with its own vocabulary has no sentence embeddings to compare, and training it so is refused.
+TEST_F(TrainSentenceDiffusion, CaptionBalanceDrawsARareKindOfMotionMoreOften) {
+  const std::vector<std::string> texts = {
+      "a person walks forward",       "someone walks forwards slowly", "a man walks ahead",
+      "the person walks straight on", "a person is walking forward",   "a woman walks forward at a steady pace",
+      "a person jumps up in the air"};
+  const auto encoder = SentenceEncoder::load(kEncoder.string());
+  const CaptionFeatureTable table = CaptionFeatureTable::encode(*encoder, texts, 64);
+  std::vector<TokenSegment> segments;
+  for (const std::string& text : texts) {
+    TokenSegment s;
+    s.caption_row = table.find(text);
+    segments.push_back(s);
+  }
+  EXPECT_EQ(caption_rarity_weights(segments, table, 0.0), std::vector<double>(texts.size(), 1.0));
+  const std::vector<double> w = caption_rarity_weights(segments, table, 1.0);
+  ASSERT_EQ(w.size(), texts.size());
+  EXPECT_DOUBLE_EQ(w.back(), 1.0) << "no other caption means a jump";
+  for (size_t i = 0; i + 1 < w.size(); ++i) {
+    EXPECT_LT(w[i], 0.5) << texts[i] << ": several walks are near it";
+    EXPECT_GE(w[i], 1.0 / 6) << texts[i] << ": at most the six walks are near it";
+  }
+  const std::vector<double> half = caption_rarity_weights(segments, table, 0.5);
+  for (size_t i = 0; i < w.size(); ++i) EXPECT_NEAR(half[i], std::sqrt(w[i]), 1e-12);
+  segments.front().caption_row = -1;
+  EXPECT_THROW(caption_rarity_weights(segments, table, 0.5), std::invalid_argument);
+
+  TinySetup s;
+  TrainDiffusionOptions o = s.options(10);
+  o.caption_balance = 0.5;
+  EXPECT_NE(error_of([&] { train_diffusion(o); }).find("--caption-balance needs a model that reads sentences"),
+            std::string::npos);
 }
 
 TEST(Repertoire, RecordingOfAClipDropsMirrorSpanAndWindow) {
