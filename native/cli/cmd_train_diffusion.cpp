@@ -14,7 +14,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "stop-after", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder", "caption-balance"})));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder", "caption-balance", "keep"})));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -40,6 +40,11 @@ int run(const std::vector<std::string>& argv) {
   o.word_dropout = args.get_double("word-dropout", o.word_dropout);
   if (!(o.word_dropout >= 0.0 && o.word_dropout < 1.0))
     throw std::invalid_argument("--word-dropout must be in [0, 1), got " + std::to_string(o.word_dropout));
+  const std::string keep = args.get("keep", "best");
+  if (keep != "best" && keep != "last")
+    throw std::invalid_argument("--keep is 'best' (the step of lowest validation loss, the default) or 'last', got '" +
+                                keep + "'");
+  o.keep_last = keep == "last";
   o.caption_balance = args.get_double("caption-balance", o.caption_balance);
   if (!(o.caption_balance >= 0.0 && o.caption_balance <= 2.0))
     throw std::invalid_argument("--caption-balance must be an exponent in [0, 2] (0: off, 0.5: a common choice), got " +
@@ -94,7 +99,8 @@ moddm::cli::RegisterCommand reg("train diffusion",
                                 "--master HOST:PORT (data-parallel, docs/DISTRIBUTED.md)] [--word-dropout P (share of caption words read as <unk>; "
                                 "0 by default, 0.05-0.1 for a new model)] [--text-encoder DIR (read captions through that frozen sentence encoder, "
                                 "e.g. models/text_encoder, instead of learning a vocabulary)] [--caption-balance E (draw a caption the less often "
-                                "the more training captions mean nearly the same, 1/n^E; 0.5 evens out rare kinds of motion)] ...",
+                                "the more training captions mean nearly the same, 1/n^E; 0.5 evens out rare kinds of motion)] [--keep best|last "
+                                "(the model written: at the lowest validation loss, or at the last validation)] ...",
                                 run);
 
 }  // namespace

@@ -476,6 +476,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"word_dropout", o.word_dropout},
                         {"text_encoder", o.text_encoder.empty() ? nlohmann::json() : nlohmann::json(o.text_encoder)},
                         {"word_counts", word_counts},
+                        {"kept", o.keep_last ? "last validated step" : "best validated step"},
                         {"best_step", state.best_step},
                         {"best_validation", result.best.to_json()},
                         {"last_train_loss", result.last_train_loss},
@@ -489,11 +490,12 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     DiffusionValidation v =
         validate_diffusion(model, schedule, val_clips, val_segments, o.val_samples, o.batch, o.seed + 7, captions);
     result.last = v;
-    if (trainer.improves(step, v.loss)) {
+    const bool improved = trainer.improves(step, v.loss);
+    if (improved) {
       result.best = v;
       result.best_step = step;
-      if (ranks.is_main()) save_diffusion(o.model_dir, model, vocabulary, summary(step));
     }
+    if ((improved || o.keep_last) && ranks.is_main()) save_diffusion(o.model_dir, model, vocabulary, summary(step));
     log("step " + std::to_string(step) + ": validation loss " + format_figure(v.loss, 5) + " (vb " +
         format_figure(v.vb, 5) + ", -log p(x0) " + format_figure(v.aux, 5) + "); best at step " +
         std::to_string(state.best_step));

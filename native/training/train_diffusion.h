@@ -124,6 +124,10 @@ struct TrainDiffusionOptions {
   // evens out a set whose kinds of motion have very different numbers of captions, without repeating a rare one
   // as often as a common one).
   double caption_balance = 0.0;
+  // Write the model at every validation instead of only when the validation loss improves: for a run whose
+  // validation captions are not drawn as its training captions are (caption_balance), so that their loss does not
+  // say which step is best.
+  bool keep_last = false;
   std::string command_line;
   ProgressFn progress;
   std::function<void(const std::string&)> log;

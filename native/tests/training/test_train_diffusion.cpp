@@ -183,6 +183,22 @@ TEST(TrainDiffusion, InitFromGrowsTheVocabularyByTheNewCaptionsWords) {
   EXPECT_EQ(after.at("text_encoder.words.weight").size(0), vocabulary.size());
 }
 
+// By default the model written is the step of lowest validation loss; with keep_last, the last validated step.
+TEST(TrainDiffusion, KeepLastWritesTheLastValidatedStep) {
+  for (const bool keep_last : {false, true}) {
+    TinySetup s;
+    TrainDiffusionOptions o = s.options(60);
+    o.lr = 0.05;  // high enough that validation does not fall at every step
+    o.keep_last = keep_last;
+    const TrainDiffusionResult r = train_diffusion(o);
+    std::ifstream in(s.model / kDiffusionManifest);
+    const nlohmann::json training = nlohmann::json::parse(in)["training"];
+    EXPECT_EQ(training["step"], keep_last ? 60 : r.best_step) << keep_last;
+    EXPECT_EQ(training["best_step"], r.best_step);
+    EXPECT_EQ(training["kept"], keep_last ? "last validated step" : "best validated step");
+  }
+}
+
 TEST(TrainDiffusion, RejectsAModelDirectoryWithoutVqVae) {
   TinySetup s;
   auto o = s.options(10);
