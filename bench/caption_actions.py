@@ -2,7 +2,8 @@
 
 1. CMU validation captions (human-written HumanML3D captions of held-out CMU trials) that name exactly one of
    walking, running, jumping or kicking: the generated motion passes that action's kinematic test. The same test on
-   the real clips gives its ceiling.
+   the real clips gives its ceiling, and on the real clips encoded and decoded by the model's tokenizer the ceiling
+   of anything its diffusion can generate.
 2. Paraphrases nobody trained on (40 prompts: ambles, strides, jogs, dashes, greets with a wave, puts both hands
    up, ...): the motion passes its action family's test; the word report's rewrites are listed.
 3. The repertoire report: prompts for what neither corpus holds ("does a cartwheel", "plays the guitar", "rides a
@@ -109,8 +110,8 @@ def family_of(caption):
 
 
 def validation_items(data):
-    """(caption, family, real joints, seconds) of the CMU validation clips' captions naming one family, and the
-    distinct captions of the whole validation split by source."""
+    """(caption, family, real joints, real features, seconds) of the CMU validation clips' captions naming one
+    family, and the distinct captions of the whole validation split by source."""
     val = _moddm.Dataset(data, "val")
     cmu, by_source = [], {"bandai": [], "cmu": []}
     for i in range(len(val)):
@@ -124,7 +125,7 @@ def validation_items(data):
             family = family_of(text)
             if family:
                 joints = val.joints(i)
-                cmu.append((text, family, joints, min(max(len(joints) / FPS, 3.0), 9.6)))
+                cmu.append((text, family, joints, val.features(i), min(max(len(joints) / FPS, 3.0), 9.6)))
     return cmu, by_source
 
 
@@ -151,15 +152,23 @@ def main(argv):
     sample = in_repertoire_sample(by_source, 50, rng)
     report = {"real": {}, "models": {}}
     for family in FAMILY_WORDS:
-        real = [passes(family, joints) for _, f, joints, _ in cmu if f == family]
+        real = [passes(family, joints) for _, f, joints, _, _ in cmu if f == family]
         report["real"][family] = rate(real)
         print(f"real CMU validation clips, {family:5s} {fmt(report['real'][family])}")
     for model in args.model:
         generator = _moddm.Generator(model)
         start = time.time()
-        out = {"cmu": {}, "paraphrases": {}, "rewrites": [], "outside": {}, "in_repertoire_flagged": []}
+        out = {"tokenizer": {}, "cmu": {}, "paraphrases": {}, "rewrites": [], "outside": {},
+               "in_repertoire_flagged": []}
+        tokenizer = _moddm.VqVae(model)  # nearest-code tokens: what its diffusion was trained on
+        for family in FAMILY_WORDS:
+            decoded = [generator.joints(np.asarray(tokenizer.decode(tokenizer.encode(features, search=1))))
+                       for _, f, _, features, _ in cmu if f == family]
+            out["tokenizer"][family] = rate([passes(family, joints) for joints in decoded])
+            print(f"{model}: real CMU validation clips through its tokenizer, {family:5s} "
+                  f"{fmt(out['tokenizer'][family])}", flush=True)
         per_family = {f: [] for f in FAMILY_WORDS}
-        for k, (caption, family, _, seconds) in enumerate(cmu):
+        for k, (caption, family, _, _, seconds) in enumerate(cmu):
             features = generator.generate(caption, seconds=seconds, seed=args.seed + k, count=args.variations)
             per_family[family] += [passes(family, generator.joints(f)) for f in features]
         every = sum(per_family.values(), [])

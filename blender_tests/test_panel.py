@@ -11,7 +11,7 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bpy  # noqa: E402
 import blf  # noqa: E402
-from harness import MODEL_DIR, SOURCE_DIR, Suite, have_generator  # noqa: E402
+from harness import MODEL_DIR, PREFERENCES as preferences, SOURCE_DIR, Suite, have_generator  # noqa: E402
 from mathutils import Vector  # noqa: E402
 
 from moddm import generation, job, panel  # noqa: E402
@@ -19,6 +19,7 @@ from moddm.armature import create_reference_armature  # noqa: E402
 
 BUILD_DIR = os.environ.get("MODDM_BUILD_DIR") or os.path.join(SOURCE_DIR, "build")
 CLI = os.path.join(BUILD_DIR, "native", "cli", "moddm")
+SENTENCE_MODEL_DIR = os.path.join(SOURCE_DIR, "models", "v4")  # reads captions through the pretrained encoder
 
 
 def settings_for(rig, prompt="a person walks forward", seconds=2.0, steps=2):
@@ -235,21 +236,35 @@ def test_empty_prompt_unconditional():
 
 
 def test_long_prompt_reported():
-    max_words = generation.generator(MODEL_DIR).info["config"]["text_encoder"]["max_words"]
+    """A caption longer than the text encoder reads is reported: in words by a model with its own vocabulary (the
+    default, v3), in word pieces by one that reads sentences (models/v4)."""
     rig = create_reference_armature(bpy.context)
     words = ("a person walks forward slowly while waving the right hand over the head and raising "
              "the left arm up high in the air like a tired old man on a long walk to the far end of the big "
              "room").split()
-    assert len(words) > max_words
-    settings_for(rig, prompt=" ".join(words))
-    assert bpy.ops.moddm.generate() == {'FINISHED'}
-    report = generation.word_report(MODEL_DIR)
-    print(f"  report: {report}")
-    assert f"has {len(words)} words and the text encoder reads {max_words}" in report, report
-    assert "'to the far end of the big room' is ignored" in report, report
-    settings_for(rig, prompt="a person walks forward")
-    assert bpy.ops.moddm.generate() == {'FINISHED'}
-    assert "text encoder reads" not in generation.word_report(MODEL_DIR)
+    try:
+        for model_dir in (MODEL_DIR, SENTENCE_MODEL_DIR):
+            preferences.model_dir = model_dir
+            model = generation.generator(model_dir)
+            max_words = model.info["limits"]["max_words"]
+            prompt = words * 2 if model.info["reads_sentences"] else words  # 76 words: over 64 word pieces
+            settings_for(rig, prompt=" ".join(prompt))
+            assert bpy.ops.moddm.generate() == {'FINISHED'}
+            report = generation.word_report(model_dir)
+            print(f"  report: {report}")
+            if model.info["reads_sentences"]:
+                pieces = len(model.sentence_token_ids(" ".join(prompt)))
+                assert pieces > max_words
+                assert f"is {pieces} word pieces long and the text encoder reads {max_words}" in report, report
+            else:
+                assert len(words) > max_words
+                assert f"has {len(words)} words and the text encoder reads {max_words}" in report, report
+                assert "'to the far end of the big room' is ignored" in report, report
+            settings_for(rig, prompt="a person walks forward")
+            assert bpy.ops.moddm.generate() == {'FINISHED'}
+            assert "text encoder reads" not in generation.word_report(model_dir)
+    finally:
+        preferences.model_dir = ""
 
 
 suite = Suite("test_panel")
