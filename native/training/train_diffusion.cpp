@@ -119,19 +119,18 @@ std::vector<double> caption_rarity_weights(const std::vector<TokenSegment>& segm
   if (!(exponent >= 0)) throw std::invalid_argument("caption balance exponent must be >= 0");
   if (exponent == 0 || segments.empty()) return std::vector<double>(segments.size(), 1.0);
   // Counted over distinct captions, weighted by how many segments hold each: a few thousand rows, not segments².
-  std::map<int64_t, int64_t> rows;
+  std::map<int64_t, int64_t> position;  // caption row -> its place among the distinct captions
+  std::vector<torch::Tensor> embeddings;
+  std::vector<float> holders;  // segments holding each distinct caption
   for (const TokenSegment& s : segments) {
     if (s.caption_row < 0 || size_t(s.caption_row) >= captions.size())
       throw std::invalid_argument("caption_rarity_weights: a segment without an encoded caption");
-    ++rows[s.caption_row];
-  }
-  std::vector<torch::Tensor> embeddings;
-  std::vector<float> holders;
-  std::map<int64_t, int64_t> position;
-  for (const auto& [row, count] : rows) {
-    position[row] = int64_t(embeddings.size());
-    embeddings.push_back(captions[size_t(row)].sentence.to(torch::kFloat));
-    holders.push_back(float(count));
+    const auto [it, added] = position.emplace(s.caption_row, int64_t(embeddings.size()));
+    if (added) {
+      embeddings.push_back(captions[size_t(s.caption_row)].sentence.to(torch::kFloat));
+      holders.push_back(0);
+    }
+    ++holders[size_t(it->second)];
   }
   const torch::NoGradGuard no_grad;
   const torch::Tensor e = torch::nn::functional::normalize(torch::stack(embeddings),
