@@ -14,7 +14,8 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width", "code-dim", "codes",
        "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed",
-       "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips", "source-weights"})));
+       "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips", "source-weights", "distill-from", "distill-weight",
+       "distill-replace", "distill-max-error"})));
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -32,6 +33,13 @@ int run(const std::vector<std::string>& argv) {
   o.init_from = args.get("init-from", "");
   o.source_weights = moddm::parse_source_weights(args.get("source-weights", ""));
   o.freeze_encoder = args.has("freeze-encoder");
+  o.distillation.teacher = args.get("distill-from", "");
+  o.distillation.weight = args.get_double("distill-weight", o.distillation.weight);
+  o.distillation.replace = args.get_double("distill-replace", o.distillation.replace);
+  o.distillation.max_teacher_error_mm = args.get_double("distill-max-error", o.distillation.max_teacher_error_mm);
+  if (!o.distillation.enabled() && (args.has("distill-weight") || args.has("distill-replace") || args.has("distill-max-error")))
+    throw std::invalid_argument("--distill-weight, --distill-replace and --distill-max-error need --distill-from");
+  o.distillation.validate();
   o.lr = args.get_double("lr", o.lr);
   o.warmup = args.get_int("warmup", static_cast<int>(o.warmup));
   o.seed = static_cast<uint64_t>(args.get_int("seed", static_cast<int>(o.seed)));

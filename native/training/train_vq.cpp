@@ -20,7 +20,7 @@ namespace moddm {
 namespace {
 
 constexpr const char* kCsvHeader =
-    "step,seconds,lr,loss,reconstruction,joints,trajectory,root_path,global_joints,commitment,perplexity,val_reconstruction,val_mpjpe_mm,"
+    "step,seconds,lr,loss,reconstruction,joints,trajectory,root_path,global_joints,commitment,perplexity,distillation,distilled_share,val_reconstruction,val_mpjpe_mm,"
     "val_root_aligned_mpjpe_mm,val_usage_pct,val_perplexity";
 
 // What the model must be built as before the checkpoint's weights and optimiser state can load into it.
@@ -118,6 +118,12 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   }
   if (freeze) model->freeze_encoder();
   model->train();
+  std::optional<DecoderDistillation> distillation;
+  if (o.distillation.enabled()) {
+    distillation.emplace(o.distillation, *model, train.mean(), train.std());
+    log("distilling " + o.distillation.teacher + "'s decoding of windows it reconstructs within " +
+        format_figure(o.distillation.max_teacher_error_mm, 3) + " mm");
+  }
   std::vector<torch::Tensor> trained;
   for (const auto& p : model->parameters())
     if (p.requires_grad()) trained.push_back(p);
@@ -183,6 +189,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
                             {"init_from", o.init_from.empty() ? nlohmann::json() : nlohmann::json(fs::absolute(o.init_from).string())},
                             {"freeze_encoder", freeze}};
   if (!o.source_weights.empty()) summary["source_weights"] = resolve_source_weights(train, o.source_weights);
+  if (o.distillation.enabled()) summary["distillation"] = o.distillation.to_json();
   TrainVqResult result;
   result.best_step = state.best_step;
   TrainerOptions to = trainer_options(o);
@@ -225,8 +232,10 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
   hooks.step = [&](int64_t, double) {
     torch::Tensor x = ranks.shard_rows(sampler.sample(o.batch));
     auto [recon, loss] = model->forward(x, train.mean(), train.std());
+    DistillationLoss distilled{torch::zeros({}), 0.0};
+    if (distillation) distilled = distillation->loss(*model, x);
     optimizer.zero_grad();
-    loss.total.backward();
+    (loss.total + o.distillation.weight * distilled.loss).backward();
     ranks.average_gradients(trained);
     torch::nn::utils::clip_grad_norm_(model->parameters(), o.clip_grad_norm);
     optimizer.step();
@@ -236,6 +245,8 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     for (const torch::Tensor* t : {&loss.total, &loss.reconstruction, &loss.joints, &loss.trajectory, &loss.root_path,
                                    &loss.global_joints, &loss.commitment, &loss.perplexity})
       figures.push_back(t->item<double>() * share);
+    figures.push_back(distilled.loss.item<double>() * share);
+    figures.push_back(distilled.distilled_share * share);
     return figures;
   };
   hooks.status = [](const std::vector<double>& f, double lr) {

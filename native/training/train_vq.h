@@ -9,6 +9,7 @@
 #include <string>
 
 #include "models/vqvae.h"
+#include "training/decoder_distillation.h"
 #include "motion/progress.h"
 #include "motion/skeleton.h"
 #include "training/window_sampler.h"
@@ -44,6 +45,7 @@ struct TrainVqOptions {
   // in proportion to the frames.
   SourceWeights source_weights;
   bool freeze_encoder = false;  // train the decoder only (VqVaeImpl::freeze_encoder); kept across --resume
+  DecoderDistillationOptions distillation;  // with freeze_encoder: keep the teacher's decoding where it was good
   int64_t val_every = 500;
   int64_t checkpoint_every = 500;
   int64_t log_every = 50;       // CSV rows of running training figures

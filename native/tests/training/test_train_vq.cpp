@@ -347,3 +347,59 @@ TEST(TrainVq, ResumeContinuesExactlyAndStopSavesCheckpoint) {
   }
   fs::remove_all(data);
 }
+
+namespace {
+
+// Mean absolute difference between two tokenizers' decodings of the same token sequences.
+double decoding_gap(const MotionTokenizer& a, const MotionTokenizer& b, const torch::Tensor& tokens) {
+  return (a.decode_batch(tokens) - b.decode_batch(tokens)).abs().mean().item<double>();
+}
+
+}  // namespace
+
+TEST(TrainVq, DistillationKeepsTheTeachersDecodingOfOtherTokenSequences) {
+  fs::path data = make_tiny_dataset("distill");
+  TrainVqOptions base = tiny_options(data, data / "base");
+  base.iterations = 20;
+  train_vq(base);
+  const auto tune = [&](const std::string& name, double max_error_mm) {
+    TrainVqOptions o = tiny_options(data, data / name);
+    o.iterations = 40;
+    o.lr = 5e-3;
+    o.init_from = (data / "base").string();
+    o.freeze_encoder = true;
+    if (max_error_mm > 0) o.distillation = {(data / "base").string(), 4.0, 0.5, max_error_mm};
+    train_vq(o);
+    return MotionTokenizer::load((data / name).string());
+  };
+  MotionTokenizer teacher = MotionTokenizer::load((data / "base").string());
+  MotionTokenizer plain = tune("plain", 0), distilled = tune("distilled", 1e9), untrusted = tune("untrusted", 1e-6);
+  torch::manual_seed(7);
+  torch::Tensor other = torch::randint(teacher.codebook_size(), {8, 16}, torch::kLong);
+  // Stated factor: the distilled decoder stays at least twice as close to the teacher on sequences no window had.
+  const double kept = decoding_gap(distilled, teacher, other), drifted = decoding_gap(plain, teacher, other);
+  EXPECT_LT(2 * kept, drifted) << "distilled " << kept << ", reconstruction only " << drifted;
+  // A window the teacher reconstructs worse than the limit is not distilled: the run is the plain one.
+  EXPECT_EQ(decoding_gap(untrusted, plain, other), 0.0);
+  EXPECT_EQ(distilled.manifest()["training"]["distillation"]["teacher"], (data / "base").string());
+
+  TrainVqOptions other_teacher = tiny_options(data, data / "other_teacher");
+  other_teacher.iterations = 20;
+  other_teacher.seed = 99;
+  train_vq(other_teacher);
+  TrainVqOptions wrong = tiny_options(data, data / "wrong");
+  wrong.iterations = 2;
+  wrong.init_from = (data / "base").string();
+  wrong.freeze_encoder = true;
+  wrong.distillation.teacher = (data / "other_teacher").string();
+  try {
+    train_vq(wrong);
+    ADD_FAILURE() << "a teacher with other codes must be refused";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("is not the tokenizer this run starts from"), std::string::npos) << e.what();
+  }
+  wrong.freeze_encoder = false;
+  wrong.distillation.teacher = (data / "base").string();
+  EXPECT_THROW(train_vq(wrong), std::invalid_argument);
+  fs::remove_all(data);
+}
