@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Rebuilds models/default (v4) from the Bandai-Namco and CMU x HumanML3D archives (about 75 minutes of training on
-# two CPU cores, plus the set's preparation and the captions' encoding).
+# Rebuilds models/v4 from the Bandai-Namco and CMU x HumanML3D archives (about 75 minutes of training on
+# two CPU cores for the diffusion and 8 for the decoder, plus the set's preparation and the captions' encoding).
 #   models/default/reproduce.sh [BANDAI_ARCHIVE] [CMU_ARCHIVE] [WORK_DIR]
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -25,6 +25,14 @@ train=("$moddm" train diffusion --data "$work/data" --model "$work/run" --text-e
 "${train[@]}" --iterations 5000 --stop-after 563
 "${train[@]}" --iterations 4000 --stop-after 1030 --resume
 "${train[@]}" --iterations 3500 --stop-after 2847 --resume
-# Guidance 2 won the validation sweep (2, 3, 4, 6; docs/RESULTS.md). The VQ-VAE files are v3's own.
+# Guidance 2 won the validation sweep (2, 3, 4, 6; docs/RESULTS.md), with v3's decoder.
 "$moddm" model export --model "$work/run" --out "$repo/models/v4" --half --guidance 2
-cp "$repo/models/default/vqvae.json" "$repo/models/v4/vqvae.json"
+# The decoder of v3's tokenizer fine-tuned on the merged set with its encoder and codebook frozen, so that the
+# tokens the diffusion learnt keep their meaning, distilling v3's own decoding of the windows v3 reconstructs within
+# 40 mm (docs/RESULTS.md, "Distilling v3's decoder"); 250 steps, one thread.
+"$moddm" train vq --data "$work/data" --model "$work/decoder" --init-from "$repo/models/default" --freeze-encoder \
+  --source-weights bandai=0.5,cmu=0.5 --root-path-loss 0 --global-joint-loss 0 --iterations 250 --warmup 25 \
+  --lr 1e-4 --seed 1 --threads 1 --val-every 250 --checkpoint-every 250 --search 1 \
+  --distill-from "$repo/models/default" --distill-weight 2 --distill-replace 0.25 --distill-max-error 40
+"$moddm" tokens export --model "$work/decoder" --out "$work/decoder-half" --half
+cp "$work/decoder-half/vqvae.json" "$work/decoder-half/vqvae.pt" "$repo/models/v4/"
