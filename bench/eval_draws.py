@@ -18,6 +18,7 @@ import math
 import os
 import subprocess
 import sys
+import tempfile
 
 REPO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 
@@ -44,7 +45,7 @@ def draw(args, model, seed):
     if path and os.path.exists(path):
         with open(path) as f:
             return json.load(f)
-    out = path or os.path.join("/tmp", f"eval_draws_{os.getpid()}.json")
+    out = path or tempfile.mkstemp(suffix=".json")[1]
     subprocess.run([args.moddm, "eval", "--data", args.data, "--model", model, "--evaluator", args.evaluator,
                     "--rows", "moddm", "--texts", str(args.texts), "--repeats", str(args.repeats), "--threads", "1",
                     "--seed", str(seed), "--json", out], check=True, stdout=subprocess.DEVNULL)

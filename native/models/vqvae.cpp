@@ -284,6 +284,7 @@ std::pair<torch::Tensor, VqLoss> VqVaeImpl::forward(const torch::Tensor& x, cons
       config_.global_joint_loss_weight > 0 ? (global_joints(decoded) - global_joints(real)).abs().mean() : zero;
   loss.commitment = q.commitment;
   loss.perplexity = q.perplexity;
+  loss.tokens = q.indices;
   loss.total = loss.reconstruction + config_.joint_loss_weight * loss.joints +
                config_.trajectory_loss_weight * loss.trajectory + config_.root_path_loss_weight * loss.root_path +
                config_.global_joint_loss_weight * loss.global_joints +

@@ -47,6 +47,7 @@ struct VqConfig {
 
 struct VqLoss {
   torch::Tensor total, reconstruction, joints, trajectory, root_path, global_joints, commitment, perplexity;
+  torch::Tensor tokens;  // (B, T/4) the codes the batch was quantised to
 };
 
 // Root x/z positions (B, T, 2) of raw features (B, T, 263), starting at the origin: the differentiable

@@ -40,13 +40,12 @@ DecoderDistillation::DecoderDistillation(const DecoderDistillationOptions& optio
   teacher_.model()->eval();
 }
 
-DistillationLoss DecoderDistillation::loss(VqVaeImpl& student, const torch::Tensor& x) {
+DistillationLoss DecoderDistillation::loss(VqVaeImpl& student, const torch::Tensor& x, const torch::Tensor& tokens) {
   const int64_t batch = x.size(0);
   torch::Tensor corrupted, target, trusted;
   {
     torch::NoGradGuard no_grad;
     VqVae& teacher = teacher_.model();
-    torch::Tensor tokens = teacher->encode(x);
     torch::Tensor drawn = tokens.flatten().index({torch::randint(tokens.numel(), tokens.sizes(), torch::kLong)});
     corrupted = torch::where(torch::rand(tokens.sizes()) < options_.replace, drawn, tokens);
     torch::Tensor decoded = teacher->decode(torch::cat({tokens, corrupted}));

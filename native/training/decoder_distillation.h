@@ -38,8 +38,9 @@ class DecoderDistillation {
   // two decoders read the same codes. Throws naming what differs.
   DecoderDistillation(const DecoderDistillationOptions& options, VqVaeImpl& student, const torch::Tensor& mean,
                       const torch::Tensor& std);
-  // x: (B, T, 263) normalised training windows.
-  DistillationLoss loss(VqVaeImpl& student, const torch::Tensor& x);
+  // x: (B, T, 263) normalised training windows; tokens: (B, T/4) their nearest codes (VqLoss::tokens), which the
+  // frozen encoder shares with the teacher's.
+  DistillationLoss loss(VqVaeImpl& student, const torch::Tensor& x, const torch::Tensor& tokens);
 
  private:
   DecoderDistillationOptions options_;

@@ -233,7 +233,7 @@ TrainVqResult train_vq(const TrainVqOptions& o) {
     torch::Tensor x = ranks.shard_rows(sampler.sample(o.batch));
     auto [recon, loss] = model->forward(x, train.mean(), train.std());
     DistillationLoss distilled{torch::zeros({}), 0.0};
-    if (distillation) distilled = distillation->loss(*model, x);
+    if (distillation) distilled = distillation->loss(*model, x, loss.tokens);
     optimizer.zero_grad();
     (loss.total + o.distillation.weight * distilled.loss).backward();
     ranks.average_gradients(trained);

@@ -76,6 +76,15 @@ void stop_at(TrainVqOptions& o, std::atomic<bool>& stop, int64_t step) {
   };
 }
 
+// A decoder-only fine-tune of the tokenizer a test trained into data/base.
+TrainVqOptions decoder_fine_tune(const fs::path& data, const std::string& name, int64_t iterations) {
+  TrainVqOptions o = tiny_options(data, data / name);
+  o.iterations = iterations;
+  o.init_from = (data / "base").string();
+  o.freeze_encoder = true;
+  return o;
+}
+
 }  // namespace
 
 TEST(MotionDataset, LoadsSplitWithCaptionsAndStats) {
@@ -267,10 +276,7 @@ TEST(TrainVq, DecoderFineTuneKeepsTheTokensAndSurvivesResume) {
   base.iterations = 20;
   train_vq(base);
 
-  TrainVqOptions tune = tiny_options(data, data / "tuned");
-  tune.iterations = 10;
-  tune.init_from = (data / "base").string();
-  tune.freeze_encoder = true;
+  TrainVqOptions tune = decoder_fine_tune(data, "tuned", 10);
   tune.config.root_path_loss_weight = 5.0;
   tune.config.width = 8;  // the architecture comes from --init-from
   std::atomic<bool> stop{false};
@@ -363,11 +369,8 @@ TEST(TrainVq, DistillationKeepsTheTeachersDecodingOfOtherTokenSequences) {
   base.iterations = 20;
   train_vq(base);
   const auto tune = [&](const std::string& name, double max_error_mm) {
-    TrainVqOptions o = tiny_options(data, data / name);
-    o.iterations = 40;
+    TrainVqOptions o = decoder_fine_tune(data, name, 40);
     o.lr = 5e-3;
-    o.init_from = (data / "base").string();
-    o.freeze_encoder = true;
     if (max_error_mm > 0) o.distillation = {(data / "base").string(), 4.0, 0.5, max_error_mm};
     train_vq(o);
     return MotionTokenizer::load((data / name).string());
@@ -387,10 +390,7 @@ TEST(TrainVq, DistillationKeepsTheTeachersDecodingOfOtherTokenSequences) {
   other_teacher.iterations = 20;
   other_teacher.seed = 99;
   train_vq(other_teacher);
-  TrainVqOptions wrong = tiny_options(data, data / "wrong");
-  wrong.iterations = 2;
-  wrong.init_from = (data / "base").string();
-  wrong.freeze_encoder = true;
+  TrainVqOptions wrong = decoder_fine_tune(data, "wrong", 2);
   wrong.distillation.teacher = (data / "other_teacher").string();
   try {
     train_vq(wrong);
