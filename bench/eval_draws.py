@@ -8,7 +8,7 @@ each figure's mean over the draws with a 95 % Student-t interval, the draws them
 difference from the first model with its paired interval.
 
   /usr/bin/python3 bench/eval_draws.py --data DIR --evaluator EVAL_DIR --model models/default models/v4 \
-      [--draws 3] [--texts 64] [--repeats 20] [--out-dir DIR] [--moddm build/native/cli/moddm]
+      [--draws 3] [--split test] [--texts 64] [--repeats 20] [--out-dir DIR] [--moddm build/native/cli/moddm]
 
 With --out-dir, each draw's JSON is kept there and an existing one is read instead of evaluated again.
 """
@@ -41,13 +41,14 @@ def interval(values):
 
 def draw(args, model, seed):
     name = os.path.basename(os.path.normpath(model))
-    path = os.path.join(args.out_dir, f"{name}_seed{seed}.json") if args.out_dir else None
+    suffix = "" if args.split == "test" else f"_{args.split}"
+    path = os.path.join(args.out_dir, f"{name}{suffix}_seed{seed}.json") if args.out_dir else None
     if path and os.path.exists(path):
         with open(path) as f:
             return json.load(f)
     out = path or tempfile.mkstemp(suffix=".json")[1]
     subprocess.run([args.moddm, "eval", "--data", args.data, "--model", model, "--evaluator", args.evaluator,
-                    "--rows", "moddm", "--texts", str(args.texts), "--repeats", str(args.repeats), "--threads", "1",
+                    "--split", args.split, "--rows", "moddm", "--texts", str(args.texts), "--repeats", str(args.repeats), "--threads", "1",
                     "--seed", str(seed), "--json", out], check=True, stdout=subprocess.DEVNULL)
     with open(out) as f:
         report = json.load(f)
@@ -62,6 +63,7 @@ def main():
     p.add_argument("--evaluator", required=True)
     p.add_argument("--model", nargs="+", required=True)
     p.add_argument("--draws", type=int, default=3)
+    p.add_argument("--split", default="test", choices=["test", "val"])
     p.add_argument("--texts", type=int, default=64)
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--out-dir")
@@ -76,7 +78,7 @@ def main():
         rows = [next(r for r in draw(args, model, seed)["rows"] if r["key"] == "moddm") for seed in range(args.draws)]
         values[model] = {name: [get(r) for r in rows] for name, get in FIGURES}
     base = args.model[0]
-    print(f"{args.draws} draws (seeds 0..{args.draws - 1}), {args.texts} test captions each; mean ± 95 % interval")
+    print(f"{args.draws} draws (seeds 0..{args.draws - 1}), {args.texts} {args.split} captions each; mean ± 95 % interval")
     for model in args.model:
         print(f"\n{model}")
         for name, _ in FIGURES:

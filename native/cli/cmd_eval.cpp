@@ -25,7 +25,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_token_search_flags(
       {"data", "model", "evaluator", "json", "markdown", "repeats", "rows", "guidance-sweep", "texts", "guidance",
        "truncation", "seed", "threads", "pool", "mm-texts", "mm-generations", "mm-pairs", "diversity-pairs",
-       "model-t200", "model-t50", "split"}));
+       "model-t200", "model-t50", "split", "pieces"}));
   moddm::EvalOptions o;
   o.data_dir = args.require("data");
   o.evaluator_dir = args.require("evaluator");
@@ -46,6 +46,9 @@ int run(const std::vector<std::string>& argv) {
   o.repeats = args.get_int("repeats", o.repeats);
   if (args.has("guidance")) o.guidance = args.get_double("guidance", 0);
   if (args.has("truncation")) o.truncation = args.get_double("truncation", 1);
+  const std::string pieces = args.get("pieces", "on");
+  if (pieces != "on" && pieces != "off") throw std::invalid_argument("--pieces takes on or off, got " + pieces);
+  o.pieces = pieces == "on";
   o.seed = static_cast<uint64_t>(args.get_int("seed", static_cast<int>(o.seed)));
   o.threads = args.get_int("threads", o.threads);
   o.pool = args.get_int("pool", o.pool);
@@ -85,7 +88,8 @@ moddm::cli::RegisterCommand reg("eval",
                                 "[--split test|val] [--repeats 20] "
                                 "[--rows real,recon,moddm,noguide,t200,t50,fast25,continued] "
                                 "[--guidance-sweep 1,2,3,4,5,6 (with --split val)] [--guidance S] [--texts N] "
-                                "[--mm-texts N] [--search 1 (recon row: nearest-code encoding) --lookahead L --passes P]",
+                                "[--mm-texts N] [--pieces on|off (long clauses in pieces, moddm generate --pieces)] "
+                                "[--search 1 (recon row: nearest-code encoding) --lookahead L --passes P]",
                                 run);
 
 }  // namespace

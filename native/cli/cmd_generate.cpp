@@ -1,4 +1,5 @@
 // `moddm generate "a person walks forward" --seconds 6 --out walk.bvh`: text-to-motion with a trained model.
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -66,7 +67,7 @@ int run(const std::vector<std::string>& all_args) {
   auto [argv, between] = take_between(all_args);
   moddm::cli::Args args(argv);
   args.allow_only({"seconds", "seed", "out", "model", "steps", "guidance", "count", "truncation", "threads",
-                   "segments", "continue", "between", "context", "foot-cleanup"});
+                   "segments", "continue", "between", "context", "foot-cleanup", "pieces"});
   const bool has_segments = args.has("segments");
   if (args.positional().size() != (has_segments ? 0u : 1u))
     throw std::invalid_argument(has_segments ? "give either a prompt or --segments, not both"
@@ -97,6 +98,9 @@ int run(const std::vector<std::string>& all_args) {
   req.seconds = args.get_double("seconds", req.seconds);
   req.count = args.get_int("count", 1);
   req.context_seconds = args.get_double("context", req.context_seconds);
+  const std::string pieces = args.get("pieces", "on");
+  if (pieces != "on" && pieces != "off") throw std::invalid_argument("--pieces takes on or off, got " + pieces);
+  req.pieces = pieces == "on";
   req.sampling = generator->default_sampling();
   req.sampling.steps = args.get_int("steps", 0);
   req.sampling.guidance = args.get_double("guidance", req.sampling.guidance);
@@ -120,11 +124,19 @@ int run(const std::vector<std::string>& all_args) {
     if (given.placed && before_placed) after_joints = given.joints.topRows(int64_t(req.after.size()) * frames_per_token);
   }
   const auto segments = generator->plan_segments(req);
-  const auto windows = generator->plan_windows(req);  // validates the timeline before any sampling
+  const auto windows = generator->plan_windows(req, segments);  // validates the timeline before any sampling
   const double seconds_per_token = double(generator->config().frames_per_token) / double(generator->config().fps);
-  if (segments.size() > 1)
-    for (const auto& s : segments)
+  for (size_t k = 0; k < segments.size(); ++k) {
+    const auto& s = segments[k];
+    if (segments.size() > 1)
       std::fprintf(stderr, "segment %.1f s: \"%s\"\n", double(s.tokens) * seconds_per_token, s.prompt.c_str());
+    const auto pieces_of = std::count_if(windows.begin(), windows.end(), [&](const auto& w) { return w.segment == k; });
+    if (s.piece_tokens > 0 && s.tokens > s.piece_tokens)
+      std::fprintf(stderr, "\"%s\": %.1f s, longer than the training clips near it (%.1f s), is sampled in %d pieces, "
+                           "each continuing the last (--pieces off: in one)\n",
+                   s.prompt.c_str(), double(s.tokens) * seconds_per_token, double(s.piece_tokens) * seconds_per_token,
+                   int(pieces_of));
+  }
   std::vector<moddm::ClauseCoverage> coverage;
   for (size_t k = 0; k < segments.size(); ++k) {
     const auto& s = segments[k];
@@ -171,7 +183,8 @@ int run(const std::vector<std::string>& all_args) {
         for (const auto& seg : result.segments)
           segment_list.push_back({{"prompt", seg.prompt},
                                   {"first_frame", seg.first_token * result.frames_per_token},
-                                  {"frames", seg.tokens * result.frames_per_token}});
+                                  {"frames", seg.tokens * result.frames_per_token},
+                                  {"piece_frames", seg.piece_tokens * result.frames_per_token}});
         nlohmann::json coverage_list = nlohmann::json::array();
         for (const auto& c : coverage) coverage_list.push_back(moddm::to_json(c));
         nlohmann::json j = {{"prompt", req.prompt},
@@ -210,7 +223,9 @@ moddm::cli::RegisterCommand reg("generate",
                                 "before, ;) is generated clause by clause, or give [--segments \"caption: s; caption: "
                                 "s\"]; [--continue clip.npy|.bvh] continues a motion, [--between a b] fills the "
                                 "--seconds between two; [--context s] given motion each window sees (default 0.4); "
-                                "[--foot-cleanup on|off] holds planted feet in the BVH as the add-on does (default on)",
+                                "[--foot-cleanup on|off] holds planted feet in the BVH as the add-on does (default on); "
+                                "[--pieces on|off] samples a clause longer than the training clips near it in pieces "
+                                "no longer than them (default on; models that read sentences)",
                                 run);
 
 }  // namespace

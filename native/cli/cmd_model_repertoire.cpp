@@ -6,13 +6,14 @@
 #include "cli/command.h"
 #include "dataset/dataset_files.h"
 #include "models/motion_generator.h"
+#include "motion/npy.h"
 #include "training/train_diffusion.h"
 
 namespace fs = std::filesystem;
 
 namespace {
 
-// The split's clips with their captions (texts/<id>.txt); their motion is not needed.
+// The split's clips with their captions (texts/<id>.txt); their motion is read only for its length.
 std::vector<moddm::TokenClip> caption_clips(const std::string& data_dir, const std::string& split) {
   std::vector<moddm::TokenClip> clips;
   for (const std::string& id : moddm::read_split_ids(data_dir, split))
@@ -46,8 +47,13 @@ int build_repertoire(const std::vector<std::string>& argv) {
   const moddm::CaptionFeatureTable table =
       moddm::CaptionFeatureTable::encode(*encoder, texts, diffusion->config().sentence->max_tokens, bar.callback());
   bar.finish();
+  std::vector<double> train_seconds;
+  for (const moddm::TokenClip& clip : train) {
+    const std::string motion = (fs::path(data_dir) / "new_joint_vecs" / (clip.id + ".npy")).string();
+    train_seconds.push_back(double(moddm::read_npy(motion).dim(0)) / double(diffusion->config().fps));
+  }
   const moddm::Repertoire repertoire = moddm::build_repertoire(
-      train, val, table, [](const std::string& line) { std::fprintf(stderr, "%s\n", line.c_str()); }, min_similarity,
+      train, train_seconds, val, table, [](const std::string& line) { std::fprintf(stderr, "%s\n", line.c_str()); }, min_similarity,
       min_support);
   repertoire.save(model_dir);
   std::printf("wrote %s/%s (%zu captions)\n", model_dir.c_str(), moddm::Repertoire::kManifest, repertoire.size());

@@ -342,7 +342,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
   if (generator) sampling = generator->default_sampling();
   if (o.guidance) sampling.guidance = *o.guidance;
   if (o.truncation) sampling.truncation = *o.truncation;
-  report.settings["sampling"] = {{"guidance", sampling.guidance}, {"truncation", sampling.truncation}};
+  report.settings["sampling"] = {{"guidance", sampling.guidance}, {"truncation", sampling.truncation}, {"pieces", o.pieces}};
   // How a row samples, for its name: "s=2" or "s=2, truncation 0.9".
   auto settings_text = [&](double guidance) {
     std::string text = "s=" + scale_text(guidance);
@@ -473,6 +473,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
       request.seconds = static_cast<double>(items[i].motion.rows()) / kFps;
       request.seconds = std::clamp(request.seconds, g.generator->config().min_seconds(), g.generator->config().max_seconds());
       request.sampling = g.sampling;
+      request.pieces = o.pieces;
       request.sampling.seed = o.seed * 1000003ULL + i;  // the same seed per text in every row
       auto t1 = Clock::now();
       if (g.continued) {
@@ -506,6 +507,7 @@ EvalReport run_evaluation(const EvalOptions& o, const ProgressFn& progress,
                                        g.generator->config().min_seconds(), g.generator->config().max_seconds());
           request.count = std::min<int64_t>(64, o.mm_generations - start);
           request.sampling = g.sampling;
+          request.pieces = o.pieces;
           request.sampling.seed = (o.seed + 7919ULL) * 1000003ULL + i * 1009ULL + start;
           GenerationResult result = g.generator->generate(request);
           for (int64_t k = 0; k < request.count; ++k) variations.push_back(torch_to_features(result.features[k]));

@@ -63,7 +63,7 @@ void rename_into_place(const std::string& tmp, const std::string& path) {
 }  // namespace
 
 nlohmann::json read_manifest(const std::string& dir, const std::string& file, const std::string& expected_format,
-                             int supported_version) {
+                             int supported_version, int oldest_version) {
   std::string path = (fs::path(dir) / file).string();
   std::ifstream in(path);
   if (!in)
@@ -83,9 +83,10 @@ nlohmann::json read_manifest(const std::string& dir, const std::string& file, co
   if (!j.contains("format_version") || !j["format_version"].is_number_integer())
     throw std::runtime_error(path + " has no integer \"format_version\"");
   int version = j["format_version"];
-  if (version < supported_version)
+  const int oldest = oldest_version > 0 ? oldest_version : supported_version;
+  if (version < oldest)
     throw std::runtime_error(path + " has format_version " + std::to_string(version) + ", older than the " +
-                             std::to_string(supported_version) + " this build reads; retrain or convert the model");
+                             std::to_string(oldest) + " this build reads; retrain or convert the model");
   if (version > supported_version)
     throw std::runtime_error(path + " has format_version " + std::to_string(version) + ", newer than the " +
                              std::to_string(supported_version) + " this build reads; update moddm");

@@ -11,10 +11,11 @@ namespace moddm::model_file {
 
 using TensorMap = std::map<std::string, torch::Tensor>;
 
-// Reads dir/<file> and checks `format` == expected_format and `format_version` == supported_version; throws
-// std::runtime_error saying what was found, what was expected, and what to do.
+// Reads dir/<file> and checks `format` == expected_format and oldest_version <= `format_version` <=
+// supported_version (oldest_version 0: supported_version only); throws std::runtime_error saying what was found,
+// what was expected, and what to do.
 nlohmann::json read_manifest(const std::string& dir, const std::string& file, const std::string& expected_format,
-                             int supported_version);
+                             int supported_version, int oldest_version = 0);
 // Writes `manifest` to dir/<file> atomically (temporary file + rename), creating dir if needed.
 void write_manifest(const std::string& dir, const std::string& file, const nlohmann::json& manifest);
 void write_text_atomic(const std::string& path, const std::string& text);

@@ -129,7 +129,21 @@ int64_t MotionGenerator::context_tokens(double seconds) const {
   return std::llround(seconds * double(c.fps) / double(c.frames_per_token));
 }
 
+int64_t MotionGenerator::piece_tokens(const ClauseCoverage& coverage) const {
+  if (!coverage.repertoire || coverage.repertoire->outside || !(coverage.repertoire->recording_seconds > 0.0)) return 0;
+  return std::max(config().min_tokens, tokens_for_seconds(coverage.repertoire->recording_seconds));
+}
+
 std::vector<PlannedSegment> MotionGenerator::plan_segments(const GenerationRequest& request) const {
+  std::vector<PlannedSegment> out = timeline_segments(request);
+  if (request.pieces && sentence_encoder_)
+    for (PlannedSegment& segment : out)
+      if (segment.prompt.find_first_not_of(" \t\r\n") != std::string::npos)
+        segment.piece_tokens = piece_tokens(clause_coverage(segment.prompt));
+  return out;
+}
+
+std::vector<PlannedSegment> MotionGenerator::timeline_segments(const GenerationRequest& request) const {
   std::vector<PlannedSegment> out;
   if (!request.segments.empty()) {
     for (const Segment& segment : request.segments) out.push_back({segment.prompt, 0, tokens_for_seconds(segment.seconds)});
@@ -152,10 +166,14 @@ std::vector<TimelineWindow> MotionGenerator::plan_windows(const GenerationReques
 
 std::vector<TimelineWindow> MotionGenerator::plan_windows(const GenerationRequest& request,
                                                           const std::vector<PlannedSegment>& segments) const {
-  std::vector<int64_t> tokens;
-  for (const PlannedSegment& segment : segments) tokens.push_back(segment.tokens);
+  std::vector<int64_t> tokens, pieces;
+  for (const PlannedSegment& segment : segments) {
+    tokens.push_back(segment.tokens);
+    pieces.push_back(segment.piece_tokens);
+  }
   return plan_timeline(int64_t(request.before.size()), tokens, int64_t(request.after.size()),
-                       config().denoiser.max_tokens, config().min_tokens, context_tokens(request.context_seconds));
+                       config().denoiser.max_tokens, config().min_tokens, context_tokens(request.context_seconds),
+                       pieces);
 }
 
 namespace {
@@ -175,8 +193,7 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
   if (request.count < 1 || request.count > 64)
     throw std::invalid_argument("count must be between 1 and 64, got " + std::to_string(request.count));
   GenerationResult result;
-  result.segments = plan_segments(request);
-  const std::vector<TimelineWindow> windows = plan_windows(request, result.segments);
+  result.segments = timeline_segments(request);
   const int64_t K = config().denoiser.num_codes;
   for (const auto* given : {&request.before, &request.after})
     for (int64_t token : *given)
@@ -229,6 +246,9 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
     for (WordMapping& m : encoded.mappings) result.word_mappings.push_back(std::move(m));
     result.coverage.push_back(clause_coverage(segment.prompt));
   }
+  if (request.pieces && sentence_encoder_)
+    for (size_t k = 0; k < result.segments.size(); ++k) result.segments[k].piece_tokens = piece_tokens(result.coverage[k]);
+  const std::vector<TimelineWindow> windows = plan_windows(request, result.segments);
   const int64_t steps = int64_t(sampling_steps(schedule_.steps(), request.sampling.steps).size());
   const int64_t all_steps = steps * int64_t(windows.size());
   for (size_t w = 0; w < windows.size(); ++w) {

@@ -50,12 +50,17 @@ struct GenerationRequest {
   // The given tokens of each window are shown noised to its step (KnownTokens::noised): shown clean from the first
   // step, unlike anything in training, they pull the new part towards their own action.
   bool noised_context = true;
+  // A clause longer than the training clips near it (its repertoire's recording_seconds: a run 3 s) is sampled in
+  // pieces no longer than them, each continuing the last: stretched past what it saw, a model slows a run to a
+  // walk. A model without recorded clip lengths (its own vocabulary, repertoire version 1) has no pieces.
+  bool pieces = true;
 };
 
 // Where a caption's motion lies on the timeline, in tokens.
 struct PlannedSegment {
   std::string prompt;  // as the model reads it (a clause with its borrowed subject)
   int64_t first_token = 0, tokens = 0;
+  int64_t piece_tokens = 0;  // sampled in pieces of at most this many tokens (GenerationRequest::pieces); 0: none
 };
 
 
@@ -84,10 +89,13 @@ class MotionGenerator {
   // use of one instance.
   GenerationResult generate(const GenerationRequest& request, const ProgressFn& progress = {}) const;
 
-  // The captions and token counts a request asks for: its segments, or its prompt's clauses sharing its seconds.
+  // The captions and token counts a request asks for: its segments, or its prompt's clauses sharing its seconds;
+  // with their pieces.
   std::vector<PlannedSegment> plan_segments(const GenerationRequest& request) const;
-  // The sampling windows of a request, as generate() runs them.
+  // The sampling windows of a request, as generate() runs them; of its segments when planned already.
   std::vector<TimelineWindow> plan_windows(const GenerationRequest& request) const;
+  std::vector<TimelineWindow> plan_windows(const GenerationRequest& request,
+                                           const std::vector<PlannedSegment>& segments) const;
 
   // The caption as the model reads it; punctuation the vocabulary lacks is left out ("walks forward." reads as
   // "walks forward"), other unknown words are mapped through WordNet or read as <unk>. Nothing for a model that
@@ -122,9 +130,10 @@ class MotionGenerator {
   const std::string& directory() const { return dir_; }
 
  private:
-  // The windows of a request whose segments are already planned (the clauses are split once per generation).
-  std::vector<TimelineWindow> plan_windows(const GenerationRequest& request,
-                                           const std::vector<PlannedSegment>& segments) const;
+  // plan_segments() before the pieces, which need each caption's coverage (generate() encodes each once).
+  std::vector<PlannedSegment> timeline_segments(const GenerationRequest& request) const;
+  // The longest piece of a clause in tokens from its coverage (0: no limit).
+  int64_t piece_tokens(const ClauseCoverage& coverage) const;
   MotionGenerator(std::string dir, MotionTokenizer tokenizer, MotionDiffusion model, Vocabulary vocabulary,
                   nlohmann::json manifest);
   std::string dir_;

@@ -1,5 +1,6 @@
 #include "models/repertoire.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <map>
@@ -50,21 +51,29 @@ std::vector<int64_t> Repertoire::support(const torch::Tensor& similarities) cons
 }
 
 Repertoire Repertoire::build(const std::vector<std::string>& captions, const std::vector<std::string>& recordings,
-                             const CaptionFeatureTable& table, double min_similarity, int64_t min_support) {
-  if (captions.size() != recordings.size() || captions.empty())
-    throw std::invalid_argument("repertoire: needs one recording per caption and at least one caption");
+                             const std::vector<double>& seconds, const CaptionFeatureTable& table,
+                             double min_similarity, int64_t min_support) {
+  if (captions.size() != recordings.size() || captions.size() != seconds.size() || captions.empty())
+    throw std::invalid_argument("repertoire: needs one recording and length per caption and at least one caption");
   Repertoire r;
   r.min_similarity_ = min_similarity;
   r.min_support_ = min_support;
   std::map<std::string, int32_t> recording_index;
-  std::set<std::pair<std::string, std::string>> pairs;
+  std::map<std::pair<std::string, std::string>, size_t> entry_of_pair;
   std::vector<torch::Tensor> rows;
   for (size_t i = 0; i < captions.size(); ++i) {
-    if (!pairs.emplace(captions[i], recordings[i]).second) continue;
+    if (!(seconds[i] > 0.0)) throw std::invalid_argument("repertoire: the clip of \"" + captions[i] + "\" has no length");
+    const auto [pair, added] = entry_of_pair.emplace(std::make_pair(captions[i], recordings[i]), r.captions_.size());
+    if (!added) {
+      double& longest = r.seconds_[pair->second];
+      longest = std::max(longest, seconds[i]);
+      continue;
+    }
     const int64_t row = table.find(captions[i]);
     if (row < 0) throw std::invalid_argument("repertoire: the caption \"" + captions[i] + "\" was not encoded");
     r.captions_.push_back(captions[i]);
     r.recording_.push_back(recording_index.emplace(recordings[i], int32_t(recording_index.size())).first->second);
+    r.seconds_.push_back(seconds[i]);
     rows.push_back(table[size_t(row)].sentence.to(torch::kFloat32));
   }
   r.recordings_ = int64_t(recording_index.size());
@@ -87,6 +96,7 @@ void Repertoire::save(const std::string& dir) const {
                       {"recordings", recordings_},
                       {"captions", captions_},
                       {"caption_recording", recording_},
+                      {"caption_seconds", seconds_},
                       {"well_known", well_known_}};
   fs::create_directories(dir);
   model_file::save_tensors((fs::path(dir) / kTensors).string(), {{"sentences", sentences_.to(torch::kHalf)}});
@@ -97,7 +107,7 @@ bool Repertoire::exists(const std::string& dir) { return fs::exists(fs::path(dir
 
 Repertoire Repertoire::load(const std::string& dir) {
   const std::string path = (fs::path(dir) / kManifest).string();
-  const nlohmann::json m = model_file::read_manifest(dir, kManifest, kFormat, kFormatVersion);
+  const nlohmann::json m = model_file::read_manifest(dir, kManifest, kFormat, kFormatVersion, kOldestFormatVersion);
   Repertoire r;
   try {
     r.min_similarity_ = m.at("min_similarity").get<double>();
@@ -106,14 +116,17 @@ Repertoire Repertoire::load(const std::string& dir) {
     r.captions_ = m.at("captions").get<std::vector<std::string>>();
     r.recording_ = m.at("caption_recording").get<std::vector<int32_t>>();
     r.well_known_ = m.at("well_known").get<std::vector<bool>>();
+    if (m.at("format_version").get<int>() >= 2) r.seconds_ = m.at("caption_seconds").get<std::vector<double>>();
   } catch (const std::exception& e) {
     throw std::runtime_error(path + ": " + e.what() + "; rebuild it with `moddm model repertoire`");
   }
   const size_t n = r.captions_.size();
-  if (n == 0 || r.recording_.size() != n || r.well_known_.size() != n || !(r.min_similarity_ >= -1.0 && r.min_similarity_ <= 1.0) ||
-      r.min_support_ < 1)
-    throw std::runtime_error(path + ": the captions, recordings and flags differ in number or the thresholds are out of "
-                             "range; rebuild it with `moddm model repertoire`");
+  if (n == 0 || r.recording_.size() != n || r.well_known_.size() != n || (r.records_seconds() && r.seconds_.size() != n) ||
+      !(r.min_similarity_ >= -1.0 && r.min_similarity_ <= 1.0) || r.min_support_ < 1)
+    throw std::runtime_error(path + ": the captions, recordings, lengths and flags differ in number or the thresholds "
+                             "are out of range; rebuild it with `moddm model repertoire`");
+  for (double s : r.seconds_)
+    if (!(s > 0.0)) throw std::runtime_error(path + ": a caption's clip length is not positive; rebuild it with `moddm model repertoire`");
   for (int32_t k : r.recording_)
     if (k < 0 || k >= r.recordings_) throw std::runtime_error(path + ": a caption's recording index is out of range");
   const std::string weights = model_file::weights_path(dir, kManifest, m, kTensors);
@@ -135,6 +148,16 @@ RepertoireReport Repertoire::match(const std::string& clause, const torch::Tenso
   report.similarity = similarity.max().item<double>();
   report.support = support(similarity.unsqueeze(0)).front();
   report.outside = report.support < min_support_;
+  if (records_seconds()) {
+    std::vector<double> near;
+    const auto sims = similarity.accessor<float, 1>();
+    for (size_t c = 0; c < seconds_.size(); ++c)
+      if (sims[int64_t(c)] >= min_similarity_) near.push_back(seconds_[c]);
+    if (!near.empty()) {
+      std::nth_element(near.begin(), near.begin() + near.size() / 2, near.end());
+      report.recording_seconds = near[near.size() / 2];
+    }
+  }
   const torch::Tensor order = similarity.argsort(0, /*descending=*/true);
   // The well-known captions nearest the clause; the nearest of all where the repertoire has none well known.
   const auto suggest = [&](bool well_known_only) {

@@ -7,10 +7,15 @@
 namespace moddm {
 
 std::vector<TimelineWindow> plan_timeline(int64_t before, const std::vector<int64_t>& segment_tokens, int64_t after,
-                                          int64_t max_tokens, int64_t min_tokens, int64_t context) {
+                                          int64_t max_tokens, int64_t min_tokens, int64_t context,
+                                          const std::vector<int64_t>& piece_tokens) {
   if (before < 0 || after < 0 || context < 0 || min_tokens < 1 || max_tokens < min_tokens)
     throw std::invalid_argument("timeline: bad token counts");
   if (segment_tokens.empty()) throw std::invalid_argument("timeline: nothing to generate (no segments)");
+  if (!piece_tokens.empty() && piece_tokens.size() != segment_tokens.size())
+    throw std::invalid_argument("timeline: needs one piece length per segment");
+  for (int64_t n : piece_tokens)
+    if (n < 0) throw std::invalid_argument("timeline: a piece length must be 0 (no limit) or positive");
   int64_t total = before + after;
   for (int64_t n : segment_tokens) {
     if (n < 1) throw std::invalid_argument("timeline: every segment needs at least one token");
@@ -25,12 +30,15 @@ std::vector<TimelineWindow> plan_timeline(int64_t before, const std::vector<int6
   for (size_t s = 0; s < segment_tokens.size(); ++s) {
     const bool last_segment = s + 1 == segment_tokens.size();
     const int64_t right_context = last_segment ? std::min(context, after) : 0;
+    const int64_t piece = piece_tokens.empty() || piece_tokens[s] == 0 ? max_tokens : piece_tokens[s];
     for (int64_t left_to_do = segment_tokens[s]; left_to_do > 0;) {
       int64_t left = std::min(context, pos);
       int64_t chunk = left_to_do;
-      if (left + chunk + right_context > max_tokens) {
-        // Near-equal parts: each holds max_tokens - context new tokens, the last one also its right context.
-        const int64_t middle = max_tokens - context, last = middle - right_context;
+      if (left + chunk + right_context > max_tokens || chunk > piece) {
+        // Near-equal parts: each holds max_tokens - context new tokens (at most a piece), the last one also its
+        // right context.
+        const int64_t middle = std::min(max_tokens - context, piece);
+        const int64_t last = std::min(max_tokens - context - right_context, piece);
         const int64_t parts = 1 + (std::max<int64_t>(left_to_do - last, 0) + middle - 1) / middle;
         chunk = std::min((left_to_do + parts - 1) / parts, max_tokens - left);
       }

@@ -17,8 +17,10 @@ struct TimelineWindow {
 // The windows that sample `segment_tokens` new tokens per segment between `before` and `after` given tokens,
 // left to right: each holds at most max_tokens and at least min_tokens, with up to `context` given or already
 // sampled tokens on its left, and the last one up to `context` of the `after` tokens on its right. Segments
-// longer than a window are sampled in near-equal parts, each continuing the one before.
+// longer than a window, or than their entry of piece_tokens (when given: one per segment, 0 for no limit), are
+// sampled in near-equal parts, each continuing the one before.
 std::vector<TimelineWindow> plan_timeline(int64_t before, const std::vector<int64_t>& segment_tokens, int64_t after,
-                                          int64_t max_tokens, int64_t min_tokens, int64_t context);
+                                          int64_t max_tokens, int64_t min_tokens, int64_t context,
+                                          const std::vector<int64_t>& piece_tokens = {});
 
 }  // namespace moddm

@@ -68,6 +68,7 @@ py::dict plan_dict(const moddm::GenerationResult& r) {
     d["prompt"] = s.prompt;
     d["first_frame"] = s.first_token * r.frames_per_token;
     d["frames"] = s.tokens * r.frames_per_token;
+    d["piece_frames"] = s.piece_tokens * r.frames_per_token;
     segments.append(d);
   }
   py::dict plan;
@@ -83,10 +84,11 @@ py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double
                             std::optional<std::vector<std::pair<std::string, double>>> segments,
                             std::optional<FloatArray> before, std::optional<FloatArray> after, uint64_t seed,
                             int64_t count, std::optional<int64_t> steps, std::optional<double> guidance,
-                            std::optional<double> truncation, std::optional<double> context,
+                            std::optional<double> truncation, std::optional<double> context, bool pieces,
                             std::optional<py::function> progress) {
   moddm::GenerationRequest req;
   req.prompt = prompt;
+  req.pieces = pieces;
   req.seconds = seconds;
   req.count = count;
   if (segments)
@@ -146,7 +148,8 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
       .def("generate", &generate, py::arg("prompt") = "", py::kw_only(), py::arg("seconds") = 6.0,
            py::arg("segments") = py::none(), py::arg("before") = py::none(), py::arg("after") = py::none(),
            py::arg("seed") = 0, py::arg("count") = 1, py::arg("steps") = py::none(), py::arg("guidance") = py::none(),
-           py::arg("truncation") = py::none(), py::arg("context") = py::none(), py::arg("progress") = py::none(),
+           py::arg("truncation") = py::none(), py::arg("context") = py::none(), py::arg("pieces") = true,
+           py::arg("progress") = py::none(),
            "Samples `count` motions: float32 (count, frames, 263) raw features at 20 fps of the whole timeline.\n"
            "prompt: the caption (\"\" = unconditional); clauses joined by then, and then, after that, afterwards, "
            "before or ';' become segments in that order, sharing `seconds` (the new motion's length, any length "
@@ -156,7 +159,9 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
            "(last_plan says where). steps: sampling steps (default: all of the model's T); guidance: "
            "classifier-free guidance scale (default: the model's; 1 = none); truncation: keep the top codes up "
            "to this cumulative probability (default: the model's; 1 = off); context: seconds of neighbouring "
-           "motion each sampling window sees (default info['limits']['context_seconds']). progress(done, total) "
+           "motion each sampling window sees (default info['limits']['context_seconds']). pieces: sample a clause "
+           "longer than the training clips near it in pieces no longer than them, each continuing the last (a "
+           "model that reads sentences; False: windows as long as the model allows). progress(done, total) "
            "returning False raises moddm.Cancelled. Bad durations, segments or features raise ValueError.")
       .def(
           "joints",
@@ -218,7 +223,8 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
           "('warning', 'note', ''), 'message'}]}]")
       .def_property_readonly(
           "last_plan", [](const PyGenerator& g) { return g.last_plan ? g.last_plan : py::none(); },
-          "the timeline of the last generation: {'segments': [{'prompt', 'first_frame', 'frames'}], 'new_frames': "
+          "the timeline of the last generation: {'segments': [{'prompt', 'first_frame', 'frames', 'piece_frames' "
+          "(sampled in pieces of at most that many frames; 0: none)}], 'new_frames': "
           "(begin, end), 'before_frames', 'after_frames', 'tokens'}")
       .def_property_readonly(
           "last_tokens", [](const PyGenerator& g) { return g.last_tokens ? g.last_tokens : py::none(); },
@@ -227,6 +233,7 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
         moddm::GenerationRequest req;
         req.prompt = prompt;
         req.seconds = seconds;
+        req.pieces = false;  // only the captions and their seconds are wanted
         py::list out;
         for (const auto& s : g.generator->plan_segments(req))
           out.append(py::make_tuple(s.prompt, double(s.tokens * g.generator->config().frames_per_token) /

@@ -60,6 +60,7 @@ struct RepertoireReport {
   double min_similarity = 0;
   int64_t min_support = 0;
   bool outside = false;
+  double recording_seconds = 0;  // median length of the training clips with a caption that near (0: not recorded)
   std::vector<std::string> nearest;  // the nearest training captions of what the model knows well, nearest first
   std::string message;               // what to tell the user ("" when the clause is within the repertoire)
 };

@@ -198,16 +198,21 @@ TextCondition TokenBatch::condition(MotionDiffusion& model, const CaptionFeature
   return model->condition_sentences(rows, drop);
 }
 
-Repertoire build_repertoire(const std::vector<TokenClip>& train, const std::vector<TokenClip>& val,
-                            const CaptionFeatureTable& captions, const std::function<void(const std::string&)>& log,
-                            double min_similarity, int64_t min_support) {
+Repertoire build_repertoire(const std::vector<TokenClip>& train, const std::vector<double>& train_seconds,
+                            const std::vector<TokenClip>& val, const CaptionFeatureTable& captions,
+                            const std::function<void(const std::string&)>& log, double min_similarity,
+                            int64_t min_support) {
+  if (train_seconds.size() != train.size()) throw std::invalid_argument("repertoire: needs one length per training clip");
   std::vector<std::string> texts, recordings;
-  for (const TokenClip& clip : train)
-    for (const Caption& caption : clip.captions) {
+  std::vector<double> seconds;
+  for (size_t i = 0; i < train.size(); ++i)
+    for (const Caption& caption : train[i].captions) {
       texts.push_back(caption.text);
-      recordings.push_back(recording_of_clip(clip.id));
+      recordings.push_back(recording_of_clip(train[i].id));
+      const double clip = train_seconds[i];
+      seconds.push_back(caption.whole_clip() ? clip : std::clamp(caption.end_s, 0.0, clip) - std::clamp(caption.start_s, 0.0, clip));
     }
-  Repertoire repertoire = Repertoire::build(texts, recordings, captions, min_similarity, min_support);
+  Repertoire repertoire = Repertoire::build(texts, recordings, seconds, captions, min_similarity, min_support);
   std::set<std::string> val_texts;
   for (const TokenClip& clip : val)
     for (const Caption& caption : clip.captions) val_texts.insert(caption.text);
@@ -371,7 +376,12 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
         " from " + encoder_dir);
   }
   const CaptionFeatureTable* captions = config.sentence ? &caption_table : nullptr;
-  if (captions && ranks.is_main()) build_repertoire(train_clips, val_clips, caption_table, log).save(o.model_dir);
+  if (captions && ranks.is_main()) {
+    std::vector<double> train_seconds;
+    for (const TokenClip& clip : train_clips)
+      train_seconds.push_back(double(clip.tokens.size() * fpt) / double(config.fps));
+    build_repertoire(train_clips, train_seconds, val_clips, caption_table, log).save(o.model_dir);
+  }
   if (config.denoiser.num_codes != tokenizer.codebook_size())
     throw std::runtime_error((initial ? "--init-from " + o.init_from : "checkpoint " + checkpoint.path()) +
                              " was trained on a VQ-VAE of " + std::to_string(config.denoiser.num_codes) +

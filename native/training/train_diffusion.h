@@ -75,9 +75,11 @@ std::vector<double> caption_rarity_weights(const std::vector<TokenSegment>& segm
 // Replaces each word id by <unk> with probability `share` (word dropout).
 void drop_words(std::vector<std::vector<int64_t>>& word_ids, double share, std::mt19937_64& rng);
 
-// The repertoire of a model that reads sentences: the training clips' captions with their recordings, their
-// features taken from `captions`. Logs how many of the validation clips' captions it calls outside.
-Repertoire build_repertoire(const std::vector<TokenClip>& train, const std::vector<TokenClip>& val,
+// The repertoire of a model that reads sentences: the training clips' captions with their recordings and lengths
+// (train_seconds: each clip's; a caption with a start and end lasts that part), their features taken from
+// `captions`. Logs how many of the validation clips' captions it calls outside.
+Repertoire build_repertoire(const std::vector<TokenClip>& train, const std::vector<double>& train_seconds,
+                            const std::vector<TokenClip>& val,
                             const CaptionFeatureTable& captions, const std::function<void(const std::string&)>& log,
                             double min_similarity = Repertoire::kDefaultMinSimilarity,
                             int64_t min_support = Repertoire::kDefaultMinSupport);

@@ -63,6 +63,28 @@ TEST(Timeline, LongSegmentsSplitIntoNearEqualParts) {
   for (const TimelineWindow& w : plan) EXPECT_NEAR(double(w.end_new - w.first_new), 150.0 / 4, 1.0);
 }
 
+TEST(Timeline, ASegmentLongerThanItsPiecesIsSampledInNearEqualPieces) {
+  // 25 tokens (5 s) of a clause whose training clips last 16 tokens: two pieces, the second continuing the first.
+  auto plan = plan_timeline(0, {25}, 0, 49, 10, 2, {16});
+  ASSERT_EQ(plan.size(), 2u);
+  EXPECT_EQ(plan[0].end_new - plan[0].first_new, 13);
+  EXPECT_EQ(plan[1].end_new - plan[1].first_new, 12);
+  EXPECT_EQ(plan[1].first_new - plan[1].begin, 2) << "the second piece sees the end of the first";
+  EXPECT_EQ(plan_timeline(0, {16}, 0, 49, 10, 2, {16}).size(), 1u) << "no longer than a piece: one window";
+  EXPECT_EQ(plan_timeline(0, {25}, 0, 49, 10, 2, {0}).size(), 1u) << "0: no limit";
+  // Each segment keeps its own pieces; they never make a window shorter than the model's minimum.
+  const std::vector<int64_t> segments{40, 30, 7}, pieces{10, 0, 10};
+  for (int64_t before : {0, 5})
+    for (int64_t after : {0, 6}) {
+      auto chained = plan_timeline(before, segments, after, 49, 10, 2, pieces);
+      expect_valid_plan(chained, before, segments, after, 49, 10, 2);
+      for (const TimelineWindow& w : chained)
+        if (pieces[w.segment] > 0) EXPECT_LE(w.end_new - w.first_new, pieces[w.segment]);
+    }
+  EXPECT_THROW(plan_timeline(0, {25}, 0, 49, 10, 2, {16, 16}), std::invalid_argument);  // one per segment
+  EXPECT_THROW(plan_timeline(0, {25}, 0, 49, 10, 2, {-1}), std::invalid_argument);
+}
+
 TEST(Timeline, InBetweeningSeesBothSides) {
   auto plan = plan_timeline(20, {10}, 20, 49, 10, 8);
   ASSERT_EQ(plan.size(), 1u);

@@ -135,6 +135,53 @@ TEST(Repertoire, RecordingOfAClipDropsMirrorSpanAndWindow) {
   EXPECT_EQ(recording_of_clip("M"), "M");
 }
 
+// The training walks last 2.4 to 3.2 s (median 2.8 s): 6 s of walking is sampled in pieces no longer than that,
+// each continuing the last; a clause outside the repertoire, a request without pieces and a repertoire of format
+// version 1 (no clip lengths) keep one window.
+TEST_F(TrainSentenceDiffusion, ALongClauseIsSampledInPiecesNoLongerThanItsTrainingClips) {
+  TinySetup s;
+  train_diffusion(sentence_options(s, 20));
+  auto generator = MotionGenerator::load(s.model.string());
+  const RepertoireReport walk = *generator->clause_coverage("a person walks slowly").repertoire;
+  EXPECT_DOUBLE_EQ(walk.recording_seconds, 2.8);
+  GenerationRequest req;
+  req.prompt = "a person walks slowly";
+  req.seconds = 6.0;
+  req.sampling.steps = 5;
+  std::vector<PlannedSegment> plan = generator->plan_segments(req);
+  ASSERT_EQ(plan.size(), 1u);
+  EXPECT_EQ(plan[0].piece_tokens, 14);
+  const std::vector<TimelineWindow> windows = generator->plan_windows(req);
+  ASSERT_EQ(windows.size(), 3u) << "30 tokens in pieces of at most 14";
+  for (const TimelineWindow& w : windows) EXPECT_LE(w.end_new - w.first_new, 14);
+  const GenerationResult pieces = generator->generate(req);
+  EXPECT_EQ(pieces.segments[0].piece_tokens, 14);
+  EXPECT_EQ(pieces.tokens.size(1), 30);
+
+  req.prompt = "plays the guitar";
+  EXPECT_EQ(generator->plan_segments(req)[0].piece_tokens, 0) << "nothing near it says how long it lasts";
+  req.prompt = "a person walks slowly";
+  req.pieces = false;
+  EXPECT_EQ(generator->plan_segments(req)[0].piece_tokens, 0);
+  EXPECT_EQ(generator->plan_windows(req).size(), 1u);
+  EXPECT_FALSE(torch::equal(generator->generate(req).tokens, pieces.tokens));
+
+  std::ifstream in(s.model / Repertoire::kManifest);
+  nlohmann::json repertoire = nlohmann::json::parse(in);
+  repertoire.erase("caption_seconds");
+  model_file::write_manifest(s.model.string(), Repertoire::kManifest, repertoire);
+  const std::string missing = error_of([&] { MotionGenerator::load(s.model.string()); });
+  EXPECT_NE(missing.find("caption_seconds"), std::string::npos) << missing;
+  EXPECT_NE(missing.find("moddm model repertoire"), std::string::npos) << missing;
+  repertoire["format_version"] = 1;
+  model_file::write_manifest(s.model.string(), Repertoire::kManifest, repertoire);
+  auto version_1 = MotionGenerator::load(s.model.string());
+  EXPECT_EQ(version_1->clause_coverage("a person walks slowly").repertoire->recording_seconds, 0.0);
+  req.pieces = true;
+  EXPECT_EQ(version_1->plan_windows(req).size(), 1u);
+  EXPECT_FALSE(version_1->clause_coverage("a person walks slowly").repertoire->outside);
+}
+
 TEST_F(TrainSentenceDiffusion, RefusesAnotherEncoderThanItsOwn) {
   TinySetup s;
   train_diffusion(sentence_options(s, 20));
