@@ -15,7 +15,7 @@ int run(const std::vector<std::string>& argv) {
       {"data", "model", "iterations", "batch", "window", "short-window", "clip-starts", "width", "code-dim", "codes",
        "lr", "warmup", "trajectory-loss", "root-path-loss", "global-joint-loss", "init-from", "freeze-encoder", "seed",
        "threads", "resume", "val-every", "checkpoint-every", "log-every", "val-clips", "source-weights", "distill-from", "distill-weight",
-       "distill-replace", "distill-max-error"})));
+       "distill-replace", "distill-max-error", "distill-generated"})));
   moddm::TrainVqOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -37,8 +37,11 @@ int run(const std::vector<std::string>& argv) {
   o.distillation.weight = args.get_double("distill-weight", o.distillation.weight);
   o.distillation.replace = args.get_double("distill-replace", o.distillation.replace);
   o.distillation.max_teacher_error_mm = args.get_double("distill-max-error", o.distillation.max_teacher_error_mm);
-  if (!o.distillation.enabled() && (args.has("distill-weight") || args.has("distill-replace") || args.has("distill-max-error")))
-    throw std::invalid_argument("--distill-weight, --distill-replace and --distill-max-error need --distill-from");
+  o.distillation.generated = args.get("distill-generated", "");
+  if (!o.distillation.enabled() && (args.has("distill-weight") || args.has("distill-replace") ||
+                                    args.has("distill-max-error") || args.has("distill-generated")))
+    throw std::invalid_argument("--distill-weight, --distill-replace, --distill-max-error and --distill-generated need "
+                                "--distill-from");
   o.distillation.validate();
   o.lr = args.get_double("lr", o.lr);
   o.warmup = args.get_int("warmup", static_cast<int>(o.warmup));

@@ -3,6 +3,7 @@
 #include <stdexcept>
 
 #include "models/model_file.h"
+#include "motion/token_file.h"
 
 namespace moddm {
 
@@ -14,7 +15,11 @@ void DecoderDistillationOptions::validate() const {
 }
 
 nlohmann::json DecoderDistillationOptions::to_json() const {
-  return {{"teacher", teacher}, {"weight", weight}, {"replace", replace}, {"max_teacher_error_mm", max_teacher_error_mm}};
+  return {{"teacher", teacher},
+          {"weight", weight},
+          {"replace", replace},
+          {"max_teacher_error_mm", max_teacher_error_mm},
+          {"generated", generated}};
 }
 
 DecoderDistillation::DecoderDistillation(const DecoderDistillationOptions& options, VqVaeImpl& student,
@@ -38,18 +43,47 @@ DecoderDistillation::DecoderDistillation(const DecoderDistillationOptions& optio
   if (differs(teacher_.mean(), mean) || differs(teacher_.std(), std))
     throw std::invalid_argument(options.teacher + "'s normalisation (Mean/Std) is not the one this run trains with");
   teacher_.model()->eval();
+  if (options_.generated.empty()) return;
+  const int64_t codes = teacher_.codebook_size();
+  for (std::vector<int64_t>& sequence : read_token_sequences(options_.generated)) {
+    for (int64_t token : sequence)
+      if (token < 0 || token >= codes)
+        throw std::invalid_argument(options_.generated + ": token " + std::to_string(token) + " is not one of the " +
+                                    std::to_string(codes) + " codes of " + options_.teacher +
+                                    " (sample the sequences with a model on this tokenizer)");
+    generated_.push_back(torch::tensor(sequence, torch::kLong));
+  }
+}
+
+torch::Tensor DecoderDistillation::generated_windows(int64_t count, int64_t length) const {
+  std::vector<const torch::Tensor*> long_enough;
+  for (const torch::Tensor& sequence : generated_)
+    if (sequence.size(0) >= length) long_enough.push_back(&sequence);
+  if (long_enough.empty())
+    throw std::invalid_argument(options_.generated + " has no sequence of the " + std::to_string(length) +
+                                " tokens a training window holds; sample longer ones");
+  std::vector<torch::Tensor> windows;
+  for (int64_t i = 0; i < count; ++i) {
+    const torch::Tensor& sequence = *long_enough[size_t(torch::randint(int64_t(long_enough.size()), {1}).item<int64_t>())];
+    const int64_t offset = torch::randint(sequence.size(0) - length + 1, {1}).item<int64_t>();
+    windows.push_back(sequence.narrow(0, offset, length));
+  }
+  return torch::stack(windows);
 }
 
 DistillationLoss DecoderDistillation::loss(VqVaeImpl& student, const torch::Tensor& x, const torch::Tensor& tokens) {
   const int64_t batch = x.size(0);
-  torch::Tensor corrupted, target, trusted;
+  torch::Tensor corrupted, target, trusted, generated, generated_target;
   {
     torch::NoGradGuard no_grad;
     VqVae& teacher = teacher_.model();
     torch::Tensor drawn = tokens.flatten().index({torch::randint(tokens.numel(), tokens.sizes(), torch::kLong)});
     corrupted = torch::where(torch::rand(tokens.sizes()) < options_.replace, drawn, tokens);
-    torch::Tensor decoded = teacher->decode(torch::cat({tokens, corrupted}));
+    std::vector<torch::Tensor> read = {tokens, corrupted};
+    if (!generated_.empty()) read.push_back(generated = generated_windows(batch, tokens.size(1)));
+    torch::Tensor decoded = teacher->decode(torch::cat(read));
     target = decoded.narrow(0, batch, batch);
+    if (generated.defined()) generated_target = decoded.narrow(0, 2 * batch, batch);
     // Root-relative joint positions (ric) of the teacher's reconstruction against the window's, in metres.
     const int64_t ric = FeatureLayout::kRic, ric_len = 3 * (kNumJoints - 1);
     const auto joints = [&](const torch::Tensor& normalised) {
@@ -61,12 +95,18 @@ DistillationLoss DecoderDistillation::loss(VqVaeImpl& student, const torch::Tens
   DistillationLoss out;
   const int64_t kept = trusted.sum().item<int64_t>();
   out.distilled_share = static_cast<double>(kept) / batch;
-  if (kept == 0) {
+  torch::Tensor rows = trusted.nonzero().squeeze(1);
+  std::vector<torch::Tensor> inputs = {corrupted.index_select(0, rows)}, targets = {target.index_select(0, rows)};
+  if (generated.defined()) {
+    inputs.push_back(generated);
+    targets.push_back(generated_target);
+  }
+  torch::Tensor input = torch::cat(inputs);
+  if (input.size(0) == 0) {
     out.loss = torch::zeros({}, x.options());
     return out;
   }
-  torch::Tensor rows = trusted.nonzero().squeeze(1);
-  out.loss = torch::smooth_l1_loss(student.decode(corrupted.index_select(0, rows)), target.index_select(0, rows));
+  out.loss = torch::smooth_l1_loss(student.decode(input), torch::cat(targets));
   return out;
 }
 

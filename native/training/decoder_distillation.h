@@ -4,7 +4,8 @@
 // (docs/RESULTS.md, "The codes hold the jumps"). Each training window's nearest-code tokens, a share of them
 // replaced by tokens drawn from the batch, are decoded by the frozen teacher and by the decoder in training; the
 // loss is their distance, over the windows the teacher itself reconstructs well (elsewhere, as for motion it
-// never learnt, there is nothing of it to keep).
+// never learnt, there is nothing of it to keep). Windows of token sequences the diffusion model generated
+// (scripts/sample_tokens.py) can be distilled beside them: exactly what the decoder will be asked to read.
 #pragma once
 #include <torch/torch.h>
 
@@ -22,6 +23,9 @@ struct DecoderDistillationOptions {
   double replace = 0.25;    // share of each window's tokens replaced by tokens drawn from the batch
   // A window is distilled when the teacher reconstructs it within this root-relative joint error (mm).
   double max_teacher_error_mm = 40.0;
+  // A file of generated token sequences, one per line: each batch also distils as many windows of them as it has
+  // training windows (all of them: they have no motion to check the teacher against). Empty: none.
+  std::string generated;
   bool enabled() const { return !teacher.empty(); }
   void validate() const;
   nlohmann::json to_json() const;
@@ -29,13 +33,13 @@ struct DecoderDistillationOptions {
 
 struct DistillationLoss {
   torch::Tensor loss;            // smooth L1 (normalised features) over the distilled windows; 0 when none
-  double distilled_share = 0;    // of the batch's windows
+  double distilled_share = 0;    // of the batch's training windows
 };
 
 class DecoderDistillation {
  public:
   // Loads the teacher and checks that its encoder, codebook and normalisation are the student's, so that the
-  // two decoders read the same codes. Throws naming what differs.
+  // two decoders read the same codes, and reads the generated sequences. Throws naming what differs or is wrong.
   DecoderDistillation(const DecoderDistillationOptions& options, VqVaeImpl& student, const torch::Tensor& mean,
                       const torch::Tensor& std);
   // x: (B, T, 263) normalised training windows; tokens: (B, T/4) their nearest codes (VqLoss::tokens), which the
@@ -44,8 +48,11 @@ class DecoderDistillation {
 
  private:
   DecoderDistillationOptions options_;
+  // Windows of `length` tokens drawn from the generated sequences at least that long, [count, length].
+  torch::Tensor generated_windows(int64_t count, int64_t length) const;
   MotionTokenizer teacher_;
   torch::Tensor mean_, std_;
+  std::vector<torch::Tensor> generated_;  // int64 [tokens] each
 };
 
 }  // namespace moddm

@@ -403,3 +403,52 @@ TEST(TrainVq, DistillationKeepsTheTeachersDecodingOfOtherTokenSequences) {
   EXPECT_THROW(train_vq(wrong), std::invalid_argument);
   fs::remove_all(data);
 }
+
+// Sequences "generated" elsewhere (here: random codes) are distilled whole, beside windows the teacher does not
+// reconstruct within the limit: the decoder keeps the teacher's reading of them. Codes the tokenizer lacks and
+// sequences shorter than a window are refused.
+TEST(TrainVq, DistillationOfGeneratedSequencesKeepsTheTeachersReadingOfThem) {
+  fs::path data = make_tiny_dataset("distill_generated");
+  TrainVqOptions base = tiny_options(data, data / "base");
+  base.iterations = 20;
+  train_vq(base);
+  MotionTokenizer teacher = MotionTokenizer::load((data / "base").string());
+  torch::manual_seed(11);
+  const torch::Tensor generated = torch::randint(teacher.codebook_size(), {6, 12}, torch::kLong);
+  const auto write_sequences = [&](const std::string& name, const torch::Tensor& rows) {
+    std::ofstream out(data / name);
+    for (int64_t r = 0; r < rows.size(0); ++r) {
+      for (int64_t t = 0; t < rows.size(1); ++t) out << rows[r][t].item<int64_t>() << ' ';
+      out << "\n\n";  // blank lines are skipped
+    }
+    return (data / name).string();
+  };
+  const std::string sequences = write_sequences("generated.txt", generated);
+  const auto tune = [&](const std::string& name, const std::string& generated_file) {
+    TrainVqOptions o = decoder_fine_tune(data, name, 40);
+    o.lr = 5e-3;
+    o.distillation = {(data / "base").string(), 4.0, 0.5, 1e-6, generated_file};  // no training window trusted
+    train_vq(o);
+    return MotionTokenizer::load((data / name).string());
+  };
+  MotionTokenizer plain = tune("plain", ""), kept = tune("kept", sequences);
+  const double kept_gap = decoding_gap(kept, teacher, generated), drifted = decoding_gap(plain, teacher, generated);
+  EXPECT_LT(2 * kept_gap, drifted) << "distilled " << kept_gap << ", reconstruction only " << drifted;
+  EXPECT_EQ(kept.manifest()["training"]["distillation"]["generated"], sequences);
+
+  const auto refusal = [&](const std::string& file) {
+    try {
+      tune("refused", file);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string("not refused");
+  };
+  const std::string bad_code = refusal(write_sequences("bad.txt", generated + teacher.codebook_size()));
+  EXPECT_NE(bad_code.find("is not one of the"), std::string::npos) << bad_code;
+  const std::string too_short = refusal(write_sequences("short.txt", generated.narrow(1, 0, 3)));
+  EXPECT_NE(too_short.find("has no sequence of the 8 tokens"), std::string::npos) << too_short;
+  std::ofstream(data / "words.txt") << "1 2 three\n";
+  EXPECT_THROW(tune("refused", (data / "words.txt").string()), std::runtime_error);
+  fs::remove_all(data);
+}
