@@ -47,10 +47,12 @@ int build_repertoire(const std::vector<std::string>& argv) {
   const moddm::CaptionFeatureTable table =
       moddm::CaptionFeatureTable::encode(*encoder, texts, diffusion->config().sentence->max_tokens, bar.callback());
   bar.finish();
+  // Whole tokens, as training measures its clips.
+  const int64_t fpt = diffusion->config().frames_per_token;
   std::vector<double> train_seconds;
   for (const moddm::TokenClip& clip : train) {
     const std::string motion = (fs::path(data_dir) / "new_joint_vecs" / (clip.id + ".npy")).string();
-    train_seconds.push_back(double(moddm::read_npy(motion).dim(0)) / double(diffusion->config().fps));
+    train_seconds.push_back(double(moddm::read_npy(motion).dim(0) / fpt * fpt) / double(diffusion->config().fps));
   }
   const moddm::Repertoire repertoire = moddm::build_repertoire(
       train, train_seconds, val, table, [](const std::string& line) { std::fprintf(stderr, "%s\n", line.c_str()); }, min_similarity,
