@@ -129,9 +129,10 @@ int64_t MotionGenerator::context_tokens(double seconds) const {
   return std::llround(seconds * double(c.fps) / double(c.frames_per_token));
 }
 
-int64_t MotionGenerator::piece_tokens(const ClauseCoverage& coverage) const {
-  if (!coverage.repertoire || coverage.repertoire->outside || !(coverage.repertoire->recording_seconds > 0.0)) return 0;
-  return std::max(config().min_tokens, tokens_for_seconds(coverage.repertoire->recording_seconds));
+int64_t MotionGenerator::piece_tokens(const ClauseCoverage& coverage, int64_t tokens) const {
+  const auto& r = coverage.repertoire;
+  if (!r || r->outside || !(r->clip_seconds > 0.0) || tokens <= tokens_for_seconds(r->long_clip_seconds)) return 0;
+  return std::max(config().min_tokens, tokens_for_seconds(r->clip_seconds));
 }
 
 std::vector<PlannedSegment> MotionGenerator::plan_segments(const GenerationRequest& request) const {
@@ -139,7 +140,7 @@ std::vector<PlannedSegment> MotionGenerator::plan_segments(const GenerationReque
   if (request.pieces && sentence_encoder_)
     for (PlannedSegment& segment : out)
       if (segment.prompt.find_first_not_of(" \t\r\n") != std::string::npos)
-        segment.piece_tokens = piece_tokens(clause_coverage(segment.prompt));
+        segment.piece_tokens = piece_tokens(clause_coverage(segment.prompt), segment.tokens);
   return out;
 }
 
@@ -247,7 +248,8 @@ GenerationResult MotionGenerator::generate(const GenerationRequest& request, con
     result.coverage.push_back(clause_coverage(segment.prompt));
   }
   if (request.pieces && sentence_encoder_)
-    for (size_t k = 0; k < result.segments.size(); ++k) result.segments[k].piece_tokens = piece_tokens(result.coverage[k]);
+    for (size_t k = 0; k < result.segments.size(); ++k)
+      result.segments[k].piece_tokens = piece_tokens(result.coverage[k], result.segments[k].tokens);
   const std::vector<TimelineWindow> windows = plan_windows(request, result.segments);
   const int64_t steps = int64_t(sampling_steps(schedule_.steps(), request.sampling.steps).size());
   const int64_t all_steps = steps * int64_t(windows.size());

@@ -50,9 +50,10 @@ struct GenerationRequest {
   // The given tokens of each window are shown noised to its step (KnownTokens::noised): shown clean from the first
   // step, unlike anything in training, they pull the new part towards their own action.
   bool noised_context = true;
-  // A clause longer than the training clips near it (its repertoire's recording_seconds: a run 3 s) is sampled in
-  // pieces no longer than them, each continuing the last: stretched past what it saw, a model slows a run to a
-  // walk. A model without recorded clip lengths (its own vocabulary, repertoire version 1) has no pieces.
+  // A clause longer than three quarters of the training clips near it (its repertoire report's long_clip_seconds)
+  // is sampled in pieces no longer than their median (clip_seconds: a run 3.2 s), each continuing the last:
+  // stretched past what it saw, a model slows a run to a walk. A model without recorded clip lengths (its own
+  // vocabulary, repertoire version 1) has no pieces.
   bool pieces = true;
 };
 
@@ -132,8 +133,8 @@ class MotionGenerator {
  private:
   // plan_segments() before the pieces, which need each caption's coverage (generate() encodes each once).
   std::vector<PlannedSegment> timeline_segments(const GenerationRequest& request) const;
-  // The longest piece of a clause in tokens from its coverage (0: no limit).
-  int64_t piece_tokens(const ClauseCoverage& coverage) const;
+  // The longest piece of a clause of `tokens` tokens from its coverage (0: no limit).
+  int64_t piece_tokens(const ClauseCoverage& coverage, int64_t tokens) const;
   MotionGenerator(std::string dir, MotionTokenizer tokenizer, MotionDiffusion model, Vocabulary vocabulary,
                   nlohmann::json manifest);
   std::string dir_;

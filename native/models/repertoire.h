@@ -43,8 +43,8 @@ class Repertoire {
   static Repertoire load(const std::string& dir);
   static bool exists(const std::string& dir);
 
-  // The report of one clause from its sentence embedding [width], with the median length of the clips whose
-  // captions are at least min_similarity near it (0 for a version 1 repertoire or none that near).
+  // The report of one clause from its sentence embedding [width], with the lengths of the clips whose captions
+  // are at least min_similarity near it (0 for a version 1 repertoire or none that near).
   RepertoireReport match(const std::string& clause, const torch::Tensor& sentence) const;
   // Share of `sentences` [N, width] that match() would call outside.
   double outside_share(const torch::Tensor& sentences) const;
