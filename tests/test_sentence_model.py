@@ -43,3 +43,17 @@ def test_reports_what_it_was_not_trained_on_per_clause(v4):
     for prompt in ("a person jogs forward", "someone waves with the left hand", "a man walks backwards"):
         [clause] = v4.coverage(prompt)
         assert not clause["repertoire"]["outside"], clause
+
+
+def test_a_run_longer_than_its_training_clips_is_sampled_in_pieces_when_asked(v4):
+    [run] = v4.coverage("a person jogs forward")
+    assert 2.0 < run["repertoire"]["clip_seconds"] < 5.0, run["repertoire"]
+    v4.generate("a person jogs forward", seconds=5, seed=1, steps=5, pieces=True)
+    [segment] = v4.last_plan["segments"]
+    assert 0 < segment["piece_frames"] < segment["frames"] == 100, segment
+    assert segment["piece_frames"] == 4 * round(run["repertoire"]["clip_seconds"] * 5)
+    v4.generate("a person jogs forward", seconds=5, seed=1, steps=5)
+    assert v4.last_plan["segments"][0]["piece_frames"] == 0, "pieces are asked for"
+    [wave] = v4.coverage("a woman waves at a friend")
+    v4.generate("a woman waves at a friend", seconds=5, seed=1, steps=5, pieces=True)
+    assert wave["repertoire"]["clip_seconds"] > 5.0 and v4.last_plan["segments"][0]["piece_frames"] == 0

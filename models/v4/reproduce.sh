@@ -27,6 +27,8 @@ train=("$moddm" train diffusion --data "$work/data" --model "$work/run" --text-e
 "${train[@]}" --iterations 3500 --stop-after 2847 --resume
 # Guidance 2 won the validation sweep (2, 3, 4, 6; docs/RESULTS.md), with v3's decoder.
 "$moddm" model export --model "$work/run" --out "$repo/models/v4" --half --guidance 2
+# The repertoire with its clips' lengths (format 2; the run above wrote format 1 before lengths were recorded).
+"$moddm" model repertoire --model "$repo/models/v4" --data "$work/data"
 # The decoder of v3's tokenizer fine-tuned on the merged set with its encoder and codebook frozen, so that the
 # tokens the diffusion learnt keep their meaning, distilling v3's own decoding of the windows v3 reconstructs within
 # 40 mm (docs/RESULTS.md, "Distilling v3's decoder"); 250 steps, one thread.

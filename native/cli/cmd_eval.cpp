@@ -46,7 +46,7 @@ int run(const std::vector<std::string>& argv) {
   o.repeats = args.get_int("repeats", o.repeats);
   if (args.has("guidance")) o.guidance = args.get_double("guidance", 0);
   if (args.has("truncation")) o.truncation = args.get_double("truncation", 1);
-  const std::string pieces = args.get("pieces", "on");
+  const std::string pieces = args.get("pieces", "off");
   if (pieces != "on" && pieces != "off") throw std::invalid_argument("--pieces takes on or off, got " + pieces);
   o.pieces = pieces == "on";
   o.seed = static_cast<uint64_t>(args.get_int("seed", static_cast<int>(o.seed)));
@@ -88,7 +88,7 @@ moddm::cli::RegisterCommand reg("eval",
                                 "[--split test|val] [--repeats 20] "
                                 "[--rows real,recon,moddm,noguide,t200,t50,fast25,continued] "
                                 "[--guidance-sweep 1,2,3,4,5,6 (with --split val)] [--guidance S] [--texts N] "
-                                "[--mm-texts N] [--pieces on|off (long clauses in pieces, moddm generate --pieces)] "
+                                "[--mm-texts N] [--pieces on|off (long clauses in pieces, as moddm generate --pieces on; default off)] "
                                 "[--search 1 (recon row: nearest-code encoding) --lookahead L --passes P]",
                                 run);
 

@@ -98,7 +98,7 @@ int run(const std::vector<std::string>& all_args) {
   req.seconds = args.get_double("seconds", req.seconds);
   req.count = args.get_int("count", 1);
   req.context_seconds = args.get_double("context", req.context_seconds);
-  const std::string pieces = args.get("pieces", "on");
+  const std::string pieces = args.get("pieces", "off");
   if (pieces != "on" && pieces != "off") throw std::invalid_argument("--pieces takes on or off, got " + pieces);
   req.pieces = pieces == "on";
   req.sampling = generator->default_sampling();
@@ -133,7 +133,7 @@ int run(const std::vector<std::string>& all_args) {
     const auto pieces_of = std::count_if(windows.begin(), windows.end(), [&](const auto& w) { return w.segment == k; });
     if (s.piece_tokens > 0 && s.tokens > s.piece_tokens)
       std::fprintf(stderr, "\"%s\": %.1f s, longer than the training clips near it (%.1f s), is sampled in %d pieces, "
-                           "each continuing the last (--pieces off: in one)\n",
+                           "each continuing the last\n",
                    s.prompt.c_str(), double(s.tokens) * seconds_per_token, double(s.piece_tokens) * seconds_per_token,
                    int(pieces_of));
   }
@@ -225,7 +225,7 @@ moddm::cli::RegisterCommand reg("generate",
                                 "--seconds between two; [--context s] given motion each window sees (default 0.4); "
                                 "[--foot-cleanup on|off] holds planted feet in the BVH as the add-on does (default on); "
                                 "[--pieces on|off] samples a clause longer than the training clips near it in pieces "
-                                "no longer than them (default on; models that read sentences)",
+                                "no longer than them (default off; models that read sentences)",
                                 run);
 
 }  // namespace

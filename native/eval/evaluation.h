@@ -34,7 +34,7 @@ struct EvalOptions {
   std::vector<double> guidance_sweep;  // empty: no sweep
   // Sampling of the generated rows; unset: the model's tuned defaults (diffusion.json config.sampling).
   std::optional<double> guidance, truncation;
-  bool pieces = true;  // GenerationRequest::pieces of the generated rows
+  bool pieces = false;  // GenerationRequest::pieces of the generated rows
   TokenSearch recon_search;  // how the recon row encodes; TokenSearch::nearest() is plain nearest-code encoding
   int64_t texts = 64;
   int repeats = 20;

@@ -131,8 +131,9 @@ int64_t MotionGenerator::context_tokens(double seconds) const {
 
 int64_t MotionGenerator::piece_tokens(const ClauseCoverage& coverage, int64_t tokens) const {
   const auto& r = coverage.repertoire;
-  if (!r || r->outside || !(r->clip_seconds > 0.0) || tokens <= tokens_for_seconds(r->long_clip_seconds)) return 0;
-  return std::max(config().min_tokens, tokens_for_seconds(r->clip_seconds));
+  if (!r || r->outside || !(r->clip_seconds > 0.0)) return 0;
+  const int64_t piece = std::max(config().min_tokens, tokens_for_seconds(r->clip_seconds));
+  return tokens > piece ? piece : 0;
 }
 
 std::vector<PlannedSegment> MotionGenerator::plan_segments(const GenerationRequest& request) const {

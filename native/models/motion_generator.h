@@ -50,11 +50,12 @@ struct GenerationRequest {
   // The given tokens of each window are shown noised to its step (KnownTokens::noised): shown clean from the first
   // step, unlike anything in training, they pull the new part towards their own action.
   bool noised_context = true;
-  // A clause longer than three quarters of the training clips near it (its repertoire report's long_clip_seconds)
-  // is sampled in pieces no longer than their median (clip_seconds: a run 3.2 s), each continuing the last:
-  // stretched past what it saw, a model slows a run to a walk. A model without recorded clip lengths (its own
-  // vocabulary, repertoire version 1) has no pieces.
-  bool pieces = true;
+  // Sample a clause longer than the training clips near it (its repertoire report's clip_seconds, their median
+  // length: a run 3.2 s) in pieces no longer than them, each continuing the last: stretched past what it saw, a
+  // model slows a 5-s run down. Off by default: Bandai-Namco's own captions at their clips' lengths, half of them
+  // longer than the median, score a little worse so (docs/RESULTS.md, "Long clauses in pieces"). A model without
+  // recorded clip lengths (its own vocabulary, repertoire version 1) has no pieces.
+  bool pieces = false;
 };
 
 // Where a caption's motion lies on the timeline, in tokens.
@@ -133,7 +134,7 @@ class MotionGenerator {
  private:
   // plan_segments() before the pieces, which need each caption's coverage (generate() encodes each once).
   std::vector<PlannedSegment> timeline_segments(const GenerationRequest& request) const;
-  // The longest piece of a clause of `tokens` tokens from its coverage (0: no limit).
+  // The longest piece of a clause of `tokens` tokens from its coverage (0: one piece).
   int64_t piece_tokens(const ClauseCoverage& coverage, int64_t tokens) const;
   MotionGenerator(std::string dir, MotionTokenizer tokenizer, MotionDiffusion model, Vocabulary vocabulary,
                   nlohmann::json manifest);

@@ -154,9 +154,8 @@ RepertoireReport Repertoire::match(const std::string& clause, const torch::Tenso
     for (size_t c = 0; c < seconds_.size(); ++c)
       if (sims[int64_t(c)] >= min_similarity_) near.push_back(seconds_[c]);
     if (!near.empty()) {
-      std::sort(near.begin(), near.end());
+      std::nth_element(near.begin(), near.begin() + near.size() / 2, near.end());
       report.clip_seconds = near[near.size() / 2];
-      report.long_clip_seconds = near[near.size() * 3 / 4];
     }
   }
   const torch::Tensor order = similarity.argsort(0, /*descending=*/true);

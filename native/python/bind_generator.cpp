@@ -148,7 +148,7 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
       .def("generate", &generate, py::arg("prompt") = "", py::kw_only(), py::arg("seconds") = 6.0,
            py::arg("segments") = py::none(), py::arg("before") = py::none(), py::arg("after") = py::none(),
            py::arg("seed") = 0, py::arg("count") = 1, py::arg("steps") = py::none(), py::arg("guidance") = py::none(),
-           py::arg("truncation") = py::none(), py::arg("context") = py::none(), py::arg("pieces") = true,
+           py::arg("truncation") = py::none(), py::arg("context") = py::none(), py::arg("pieces") = false,
            py::arg("progress") = py::none(),
            "Samples `count` motions: float32 (count, frames, 263) raw features at 20 fps of the whole timeline.\n"
            "prompt: the caption (\"\" = unconditional); clauses joined by then, and then, after that, afterwards, "
@@ -161,7 +161,7 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
            "to this cumulative probability (default: the model's; 1 = off); context: seconds of neighbouring "
            "motion each sampling window sees (default info['limits']['context_seconds']). pieces: sample a clause "
            "longer than the training clips near it in pieces no longer than them, each continuing the last (a "
-           "model that reads sentences; False: windows as long as the model allows). progress(done, total) "
+           "model that reads sentences; default False: windows as long as the model allows). progress(done, total) "
            "returning False raises moddm.Cancelled. Bad durations, segments or features raise ValueError.")
       .def(
           "joints",
@@ -233,7 +233,6 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
         moddm::GenerationRequest req;
         req.prompt = prompt;
         req.seconds = seconds;
-        req.pieces = false;  // only the captions and their seconds are wanted
         py::list out;
         for (const auto& s : g.generator->plan_segments(req))
           out.append(py::make_tuple(s.prompt, double(s.tokens * g.generator->config().frames_per_token) /

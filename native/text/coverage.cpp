@@ -171,7 +171,7 @@ nlohmann::json to_json(const ClauseCoverage& clause) {
     j["repertoire"] = {{"similarity", r->similarity},       {"support", r->support},
                        {"min_similarity", r->min_similarity}, {"min_support", r->min_support},
                        {"outside", r->outside},             {"nearest", r->nearest},
-                       {"clip_seconds", r->clip_seconds},     {"long_clip_seconds", r->long_clip_seconds},
+                       {"clip_seconds", r->clip_seconds},
                        {"severity", r->outside ? "warning" : ""}, {"message", r->message}};
   return j;
 }

@@ -60,9 +60,7 @@ struct RepertoireReport {
   double min_similarity = 0;
   int64_t min_support = 0;
   bool outside = false;
-  // The training clips with a caption that near: their median length and the length three quarters of them stay
-  // within, in seconds (0: the repertoire records no lengths).
-  double clip_seconds = 0, long_clip_seconds = 0;
+  double clip_seconds = 0;  // median length of the training clips with a caption that near (0: not recorded)
   std::vector<std::string> nearest;  // the nearest training captions of what the model knows well, nearest first
   std::string message;               // what to tell the user ("" when the clause is within the repertoire)
 };

@@ -135,20 +135,21 @@ TEST(Repertoire, RecordingOfAClipDropsMirrorSpanAndWindow) {
   EXPECT_EQ(recording_of_clip("M"), "M");
 }
 
-// The training walks last 2.4 to 3.2 s (median 2.8 s, three quarters within 3 s): 6 s of walking is sampled in
-// pieces no longer than 2.8 s, each continuing the last; 3 s, a clause outside the repertoire, a request without
-// pieces and a repertoire of format version 1 (no clip lengths) keep one window.
+// The training walks last 2.4 to 3.2 s (median 2.8 s): asked for, 6 s of walking is sampled in pieces no longer
+// than that, each continuing the last; 2.8 s, a clause outside the repertoire, a request without pieces and a
+// repertoire of format version 1 (no clip lengths) keep one window.
 TEST_F(TrainSentenceDiffusion, ALongClauseIsSampledInPiecesNoLongerThanItsTrainingClips) {
   TinySetup s;
   train_diffusion(sentence_options(s, 20));
   auto generator = MotionGenerator::load(s.model.string());
   const RepertoireReport walk = *generator->clause_coverage("a person walks slowly").repertoire;
   EXPECT_DOUBLE_EQ(walk.clip_seconds, 2.8);
-  EXPECT_DOUBLE_EQ(walk.long_clip_seconds, 3.0);
   GenerationRequest req;
   req.prompt = "a person walks slowly";
   req.seconds = 6.0;
   req.sampling.steps = 5;
+  EXPECT_EQ(generator->plan_segments(req)[0].piece_tokens, 0) << "pieces are asked for";
+  req.pieces = true;
   std::vector<PlannedSegment> plan = generator->plan_segments(req);
   ASSERT_EQ(plan.size(), 1u);
   EXPECT_EQ(plan[0].piece_tokens, 14);
@@ -159,8 +160,8 @@ TEST_F(TrainSentenceDiffusion, ALongClauseIsSampledInPiecesNoLongerThanItsTraini
   EXPECT_EQ(pieces.segments[0].piece_tokens, 14);
   EXPECT_EQ(pieces.tokens.size(1), 30);
 
-  req.seconds = 3.0;
-  EXPECT_EQ(generator->plan_segments(req)[0].piece_tokens, 0) << "as long as a quarter of the training walks";
+  req.seconds = 2.8;
+  EXPECT_EQ(generator->plan_segments(req)[0].piece_tokens, 0) << "no longer than the training walks";
   req.seconds = 6.0;
   req.prompt = "plays the guitar";
   EXPECT_EQ(generator->plan_segments(req)[0].piece_tokens, 0) << "nothing near it says how long it lasts";
