@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Rebuilds models/v4 from the Bandai-Namco and CMU x HumanML3D archives (about 75 minutes of training on
-# two CPU cores for the diffusion and 8 for the decoder, plus the set's preparation and the captions' encoding).
+# two CPU cores for the diffusion, 10 for sampling token sequences and 13 for the decoder, plus the set's
+# preparation and the captions' encoding).
 #   models/default/reproduce.sh [BANDAI_ARCHIVE] [CMU_ARCHIVE] [WORK_DIR]
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/../.." && pwd)"
@@ -29,12 +30,17 @@ train=("$moddm" train diffusion --data "$work/data" --model "$work/run" --text-e
 "$moddm" model export --model "$work/run" --out "$repo/models/v4" --half --guidance 2
 # The repertoire with its clips' lengths (format 2; the run above wrote format 1 before lengths were recorded).
 "$moddm" model repertoire --model "$repo/models/v4" --data "$work/data"
+# 1,600 token sequences the diffusion generates for 400 of Bandai-Namco's training captions (10 minutes).
+/usr/bin/python3 "$repo/scripts/sample_tokens.py" --model "$repo/models/v4" --data "$work/data" --source bandai \
+  --out "$work/bandai_tokens.txt"
 # The decoder of v3's tokenizer fine-tuned on the merged set with its encoder and codebook frozen, so that the
 # tokens the diffusion learnt keep their meaning, distilling v3's own decoding of the windows v3 reconstructs within
-# 40 mm (docs/RESULTS.md, "Distilling v3's decoder"); 250 steps, one thread.
+# 40 mm and of windows of those generated sequences (docs/RESULTS.md, "Distilling v3's decoder"); 250 steps, one
+# thread.
 "$moddm" train vq --data "$work/data" --model "$work/decoder" --init-from "$repo/models/default" --freeze-encoder \
   --source-weights bandai=0.5,cmu=0.5 --root-path-loss 0 --global-joint-loss 0 --iterations 250 --warmup 25 \
   --lr 1e-4 --seed 1 --threads 1 --val-every 250 --checkpoint-every 250 --search 1 \
-  --distill-from "$repo/models/default" --distill-weight 2 --distill-replace 0.25 --distill-max-error 40
+  --distill-from "$repo/models/default" --distill-weight 2 --distill-replace 0.25 --distill-max-error 40 \
+  --distill-generated "$work/bandai_tokens.txt"
 "$moddm" tokens export --model "$work/decoder" --out "$work/decoder-half" --half
 cp "$work/decoder-half/vqvae.json" "$work/decoder-half/vqvae.pt" "$repo/models/v4/"
