@@ -109,6 +109,7 @@ Repertoire Repertoire::load(const std::string& dir) {
   const std::string path = (fs::path(dir) / kManifest).string();
   const nlohmann::json m = model_file::read_manifest(dir, kManifest, kFormat, kFormatVersion, kOldestFormatVersion);
   Repertoire r;
+  const bool with_seconds = m.at("format_version").get<int>() >= 2;
   try {
     r.min_similarity_ = m.at("min_similarity").get<double>();
     r.min_support_ = m.at("min_support").get<int64_t>();
@@ -116,12 +117,12 @@ Repertoire Repertoire::load(const std::string& dir) {
     r.captions_ = m.at("captions").get<std::vector<std::string>>();
     r.recording_ = m.at("caption_recording").get<std::vector<int32_t>>();
     r.well_known_ = m.at("well_known").get<std::vector<bool>>();
-    if (m.at("format_version").get<int>() >= 2) r.seconds_ = m.at("caption_seconds").get<std::vector<double>>();
+    if (with_seconds) r.seconds_ = m.at("caption_seconds").get<std::vector<double>>();
   } catch (const std::exception& e) {
     throw std::runtime_error(path + ": " + e.what() + "; rebuild it with `moddm model repertoire`");
   }
   const size_t n = r.captions_.size();
-  if (n == 0 || r.recording_.size() != n || r.well_known_.size() != n || (r.records_seconds() && r.seconds_.size() != n) ||
+  if (n == 0 || r.recording_.size() != n || r.well_known_.size() != n || (with_seconds && r.seconds_.size() != n) ||
       !(r.min_similarity_ >= -1.0 && r.min_similarity_ <= 1.0) || r.min_support_ < 1)
     throw std::runtime_error(path + ": the captions, recordings, lengths and flags differ in number or the thresholds "
                              "are out of range; rebuild it with `moddm model repertoire`");

@@ -173,6 +173,10 @@ TEST_F(TrainSentenceDiffusion, ALongClauseIsSampledInPiecesNoLongerThanItsTraini
 
   std::ifstream in(s.model / Repertoire::kManifest);
   nlohmann::json repertoire = nlohmann::json::parse(in);
+  repertoire["caption_seconds"] = nlohmann::json::array();
+  model_file::write_manifest(s.model.string(), Repertoire::kManifest, repertoire);
+  const std::string no_lengths = error_of([&] { MotionGenerator::load(s.model.string()); });
+  EXPECT_NE(no_lengths.find("lengths"), std::string::npos) << no_lengths;
   repertoire.erase("caption_seconds");
   model_file::write_manifest(s.model.string(), Repertoire::kManifest, repertoire);
   const std::string missing = error_of([&] { MotionGenerator::load(s.model.string()); });
