@@ -51,7 +51,7 @@ struct GenerationRequest {
   // step, unlike anything in training, they pull the new part towards their own action.
   bool noised_context = true;
   // Sample a clause longer than the training clips near it (its repertoire report's clip_seconds, their median
-  // length: a run 3.2 s) in pieces no longer than them, each continuing the last: stretched past what it saw, a
+  // length: a run 3 s) in pieces no longer than them, each continuing the last: stretched past what it saw, a
   // model slows a 5-s run down. Off by default: Bandai-Namco's own captions at their clips' lengths, half of them
   // longer than the median, score a little worse so (docs/RESULTS.md, "Long clauses in pieces"). A model without
   // recorded clip lengths (its own vocabulary, repertoire version 1) has no pieces.
