@@ -131,7 +131,7 @@ int run(const std::vector<std::string>& all_args) {
     if (segments.size() > 1)
       std::fprintf(stderr, "segment %.1f s: \"%s\"\n", double(s.tokens) * seconds_per_token, s.prompt.c_str());
     const auto pieces_of = std::count_if(windows.begin(), windows.end(), [&](const auto& w) { return w.segment == k; });
-    if (s.piece_tokens > 0 && s.tokens > s.piece_tokens)
+    if (s.piece_tokens > 0)
       std::fprintf(stderr, "\"%s\": %.1f s, longer than the training clips near it (%.1f s), is sampled in %d pieces, "
                            "each continuing the last\n",
                    s.prompt.c_str(), double(s.tokens) * seconds_per_token, double(s.piece_tokens) * seconds_per_token,
