@@ -88,16 +88,17 @@ Repertoire Repertoire::build(const std::vector<std::string>& captions, const std
 }
 
 void Repertoire::save(const std::string& dir) const {
+  // One read from a format-1 file has no clip lengths and is written back as format 1, which it still is.
   nlohmann::json m = {{"format", kFormat},
-                      {"format_version", kFormatVersion},
+                      {"format_version", records_seconds() ? kFormatVersion : kOldestFormatVersion},
                       {"weights", kTensors},
                       {"min_similarity", min_similarity_},
                       {"min_support", min_support_},
                       {"recordings", recordings_},
                       {"captions", captions_},
                       {"caption_recording", recording_},
-                      {"caption_seconds", seconds_},
                       {"well_known", well_known_}};
+  if (records_seconds()) m["caption_seconds"] = seconds_;
   fs::create_directories(dir);
   model_file::save_tensors((fs::path(dir) / kTensors).string(), {{"sentences", sentences_.to(torch::kHalf)}});
   model_file::write_manifest(dir, kManifest, m);

@@ -189,6 +189,11 @@ TEST_F(TrainSentenceDiffusion, ALongClauseIsSampledInPiecesNoLongerThanItsTraini
   req.pieces = true;
   EXPECT_EQ(version_1->plan_windows(req).size(), 1u);
   EXPECT_FALSE(version_1->clause_coverage("a person walks slowly").repertoire->outside);
+  const fs::path exported = s.root / "exported";
+  Repertoire::load(s.model.string()).save(exported.string());  // as `moddm model export` copies it
+  std::ifstream exported_in(exported / Repertoire::kManifest);
+  EXPECT_EQ(nlohmann::json::parse(exported_in)["format_version"], 1) << "written back without lengths it never had";
+  EXPECT_FALSE(Repertoire::load(exported.string()).records_seconds());
 }
 
 TEST_F(TrainSentenceDiffusion, RefusesAnotherEncoderThanItsOwn) {
