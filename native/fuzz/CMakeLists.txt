@@ -98,7 +98,8 @@ fuzz_target(dataset_files ${native}/dataset/dataset_files.cpp)
 fuzz_target(source_tables ${native}/dataset/source_tables.cpp)
 fuzz_target(model_dir ${native}/models/vqvae.cpp ${native}/models/quantizer.cpp ${native}/models/model_file.cpp
             ${native}/models/weight_archive.cpp)
-target_link_libraries(fuzz_model_dir PRIVATE ${TORCH_LIBRARIES})
+find_package(ZLIB REQUIRED)  # weight_archive.cpp
+target_link_libraries(fuzz_model_dir PRIVATE ${TORCH_LIBRARIES} ZLIB::ZLIB)
 file(GLOB text_sources ${native}/text/*.cpp)
 fuzz_target(diffusion_dir ${native}/models/motion_generator.cpp ${native}/models/motion_diffusion.cpp
             ${native}/models/timeline.cpp ${native}/models/sentence_condition.cpp ${native}/models/sentence_encoder.cpp
@@ -111,4 +112,4 @@ fuzz_target(diffusion_dir ${native}/models/motion_generator.cpp ${native}/models
 target_compile_definitions(fuzz_diffusion_dir PRIVATE MODDM_DATA_DIR="${native}/data"
                            MODDM_FUZZ_TOKENIZER_SEED="${CMAKE_CURRENT_SOURCE_DIR}/seeds/model_dir/tiny_fp16_tokenizer")
 find_package(ICU REQUIRED COMPONENTS uc)  # the word-piece tokenizer among the text sources
-target_link_libraries(fuzz_diffusion_dir PRIVATE ${TORCH_LIBRARIES} ICU::uc)
+target_link_libraries(fuzz_diffusion_dir PRIVATE ${TORCH_LIBRARIES} ICU::uc ZLIB::ZLIB)

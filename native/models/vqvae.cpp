@@ -310,9 +310,9 @@ void save_vqvae(const std::string& dir, VqVae& model, const torch::Tensor& mean,
 }
 
 MotionTokenizer::MotionTokenizer(VqConfig config, VqVae model, torch::Tensor mean, torch::Tensor std,
-                                 nlohmann::json manifest)
+                                 nlohmann::json manifest, std::string weights_path)
     : config_(std::move(config)), model_(std::move(model)), mean_(std::move(mean)), std_(std::move(std)),
-      manifest_(std::move(manifest)) {}
+      manifest_(std::move(manifest)), weights_path_(std::move(weights_path)) {}
 
 MotionTokenizer MotionTokenizer::load(const std::string& model_dir) {
   nlohmann::json m = model_file::read_manifest(model_dir, kVqManifest, kVqFormat, kVqFormatVersion);
@@ -338,7 +338,7 @@ MotionTokenizer MotionTokenizer::load(const std::string& model_dir) {
   if (!model->quantizer()->initialised())
     throw std::runtime_error(weights + " holds an untrained codebook; train the model first");
   model->eval();
-  return MotionTokenizer(config, model, mean, std, m);
+  return MotionTokenizer(config, model, mean, std, m, weights);
 }
 
 torch::Tensor MotionTokenizer::encode_batch(const torch::Tensor& raw, const TokenSearch& search) const {
@@ -348,7 +348,13 @@ torch::Tensor MotionTokenizer::encode_batch(const torch::Tensor& raw, const Toke
 
 torch::Tensor MotionTokenizer::decode_batch(const torch::Tensor& tokens) const {
   torch::NoGradGuard no_grad;
-  return model_->decode(tokens.to(torch::kLong)) * std_ + mean_;
+  torch::Tensor motion = model_->decode(tokens.to(torch::kLong)) * std_ + mean_;
+  // Finite weights can still overflow on their way through the decoder: NaN keyframes must never reach a rig.
+  if (!torch::isfinite(motion).all().item<bool>())
+    throw std::runtime_error(weights_path_ + ": decoding these tokens gives NaN or infinite motion (weights that "
+                             "overflow: a damaged file or a diverged training run); restore the file or retrain the "
+                             "tokenizer");
+  return motion;
 }
 
 std::vector<int64_t> MotionTokenizer::encode(const Features& raw, const TokenSearch& search) const {

@@ -139,7 +139,8 @@ class MotionTokenizer {
   std::vector<int64_t> encode(const Features& raw, const TokenSearch& search = {}) const;
   // tokens -> (4n, 263) raw features.
   Features decode(const std::vector<int64_t>& tokens) const;
-  // Batched: raw (B, T, 263) float32 -> (B, T/4) int64; tokens (B, n) -> (B, 4n, 263) raw float32.
+  // Batched: raw (B, T, 263) float32 -> (B, T/4) int64; tokens (B, n) -> (B, 4n, 263) raw float32. Decoding
+  // throws std::runtime_error, naming the weight file, when the weights overflow to NaN or infinite motion.
   torch::Tensor encode_batch(const torch::Tensor& raw, const TokenSearch& search = {}) const;
   torch::Tensor decode_batch(const torch::Tensor& tokens) const;
 
@@ -151,11 +152,13 @@ class MotionTokenizer {
   VqVae& model() const { return model_; }
 
  private:
-  MotionTokenizer(VqConfig config, VqVae model, torch::Tensor mean, torch::Tensor std, nlohmann::json manifest);
+  MotionTokenizer(VqConfig config, VqVae model, torch::Tensor mean, torch::Tensor std, nlohmann::json manifest,
+                  std::string weights_path);
   VqConfig config_;
   mutable VqVae model_;
   torch::Tensor mean_, std_;
   nlohmann::json manifest_;
+  std::string weights_path_;
 };
 
 }  // namespace moddm

@@ -1,5 +1,9 @@
 #include "models/weight_archive.h"
 
+#include <zlib.h>
+
+#include <algorithm>
+#include <cctype>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -91,6 +95,87 @@ void check_pickle(const std::string& bytes, uint64_t begin, uint64_t size, const
   fail("pickle " + name + " ends before its STOP opcode");
 }
 
+// A record's bytes as written: stored ones as they are, deflated ones inflated to their stated size.
+std::string record_bytes(const std::string& bytes, uint64_t data, uint64_t compressed, uint64_t size, uint64_t method,
+                         const std::string& name) {
+  if (method == 0) return bytes.substr(data, size);
+  std::string out(size, '\0');
+  z_stream z{};
+  if (inflateInit2(&z, -MAX_WBITS) != Z_OK) fail("cannot inflate record " + name);
+  z.next_in = reinterpret_cast<Bytef*>(const_cast<char*>(bytes.data() + data));
+  z.avail_in = static_cast<uInt>(std::min<uint64_t>(compressed, UINT32_MAX));
+  z.next_out = reinterpret_cast<Bytef*>(out.data());
+  z.avail_out = static_cast<uInt>(size);
+  const int result = inflate(&z, Z_FINISH);
+  const uint64_t written = z.total_out;
+  inflateEnd(&z);
+  if (result != Z_STREAM_END || written != size) fail("record " + name + " does not inflate to its stated size");
+  return out;
+}
+
+// The TorchScript source LibTorch writes for an archive of named tensors, line by line: `class Module(Module):`,
+// the `__parameters__`, `__buffers__` and `__annotations__` lists of quoted names, and attribute annotations. LibTorch compiles this
+// source when it reads the archive, and its parser crashes on some damaged sources (found by fuzz_model_dir), so
+// nothing else may reach it.
+class SourceLine {
+ public:
+  explicit SourceLine(const std::string& line) : line_(line) {}
+  bool literal(const char* text) {
+    const size_t n = std::char_traits<char>::length(text);
+    if (line_.compare(at_, n, text) != 0) return false;
+    at_ += n;
+    return true;
+  }
+  bool identifier() {
+    const size_t start = at_;
+    while (at_ < line_.size() && (std::isalnum(static_cast<unsigned char>(line_[at_])) || line_[at_] == '_')) ++at_;
+    return at_ > start && !std::isdigit(static_cast<unsigned char>(line_[start]));
+  }
+  bool quoted_name() {  // a module path such as "layers.0.attention.weight"
+    if (!literal("\"")) return false;
+    const size_t start = at_;
+    while (at_ < line_.size() && (std::isalnum(static_cast<unsigned char>(line_[at_])) || line_[at_] == '_' ||
+                                  line_[at_] == '.'))
+      ++at_;
+    return at_ > start && literal("\"");
+  }
+  bool type() {
+    for (const char* simple : {"Tensor", "int", "float", "bool", "str"}) {
+      const size_t start = at_;
+      if (literal(simple) && done()) return true;
+      at_ = start;
+    }
+    if (!literal("__torch__")) return false;
+    do {
+      if (!literal(".") || !identifier()) return false;
+    } while (!done());
+    return true;
+  }
+  bool done() const { return at_ == line_.size(); }
+
+ private:
+  const std::string& line_;
+  size_t at_ = 0;
+};
+
+bool is_source_line(const std::string& line) {
+  if (line.empty()) return true;
+  SourceLine l(line);
+  if (l.literal("class ")) return l.identifier() && l.literal("(Module):") && l.done();
+  if (!l.literal("  ")) return false;
+  if (l.literal("__parameters__ = [") || l.literal("__buffers__ = [") || l.literal("__annotations__ = [")) {
+    while (!l.literal("]"))
+      if (!l.quoted_name() || !l.literal(", ")) return false;
+    return l.done();
+  }
+  if (l.literal("__annotations__[")) return l.quoted_name() && l.literal("] = ") && l.type();
+  return l.identifier() && l.literal(" : ") && l.type();
+}
+
+bool is_source(const std::string& name) {
+  return name.find("/code/") != std::string::npos && name.size() > 3 && name.compare(name.size() - 3, 3, ".py") == 0;
+}
+
 bool is_pickle(const std::string& name) {
   const auto ends_with = [&](const std::string& tail) {
     return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
@@ -100,8 +185,22 @@ bool is_pickle(const std::string& name) {
 
 }  // namespace
 
+void check_archive_source(const std::string& source, const std::string& name) {
+  size_t begin = 0, number = 1;
+  while (begin <= source.size()) {
+    const size_t end = std::min(source.find('\n', begin), source.size());
+    if (!is_source_line(source.substr(begin, end - begin)))
+      fail("TorchScript source " + name + " line " + std::to_string(number) +
+           " is not what a weight archive holds (a damaged file)");
+    begin = end + 1;
+    ++number;
+  }
+}
+
 void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
   constexpr uint64_t kEndRecord = 22, kLargestComment = 65535;
+  // The source lists every tensor's name once or twice: a few hundred bytes per tensor.
+  constexpr uint64_t kLargestSource = uint64_t(16) << 20;
   const uint64_t n = bytes.size();
   if (n < kEndRecord) fail("too short to be a zip archive");
   uint64_t end_record = std::string::npos;
@@ -159,6 +258,11 @@ void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
     if (is_pickle(name)) {
       if (method != 0) fail("pickle " + name + " is compressed; weight archives store their pickles as they are");
       check_pickle(bytes, data, size, name);
+    }
+    if (is_source(name)) {
+      if (size > kLargestSource)
+        fail("TorchScript source " + name + " claims " + std::to_string(size) + " bytes, more than a weight archive's");
+      check_archive_source(record_bytes(bytes, data, compressed, size, method, name), name);
     }
     at += 46 + name_length + extra_length + comment_length;
   }

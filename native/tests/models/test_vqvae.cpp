@@ -457,10 +457,11 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
 // Damaged archives fuzz_model_dir found: one failed in TorchScript's type parser with a torch::jit::ErrorReport
 // ("Unknown type name '__tor'"), which escaped the loader's handling of c10::Error; one holds a tensor whose strides
 // reach past its storage, which ATen refused only when the loader read its values; one has a stride of 2^62, whose
-// product with the size overflowed 64 bits in the loader's own check.
+// product with the size overflowed 64 bits in the loader's own check; one points its TorchScript source record at
+// other bytes, on which LibTorch's parser crashed.
 TEST(ModelFile, DamagedArchivesFoundByTheFuzzerAreCorruptFileErrors) {
-  for (const char* seed :
-       {"regression_jit_error_report", "regression_strides_past_storage", "regression_stride_overflow"}) {
+  for (const char* seed : {"regression_jit_error_report", "regression_strides_past_storage",
+                           "regression_stride_overflow", "regression_torchscript_source_crash"}) {
     std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds/model_dir" / seed, std::ios::binary);
     const std::string input((std::istreambuf_iterator<char>(in)), {});
     const size_t marker = input.find("\n#WEIGHTS\n");
@@ -472,6 +473,24 @@ TEST(ModelFile, DamagedArchivesFoundByTheFuzzerAreCorruptFileErrors) {
     EXPECT_NE(error.find((dir / kVqWeights).string() + " is truncated or corrupt"), std::string::npos) << seed << ": " << error;
     fs::remove_all(dir);
   }
+}
+
+// Weights that are finite but overflow in the decoder (as fuzz_model_dir's regression_overflowing_weights, every
+// value 60,000 in fp16) give an error naming the file instead of NaN motion.
+TEST(ModelFile, WeightsThatOverflowToNonFiniteMotionAreAnErrorNamingTheFile) {
+  fs::path dir = temp_dir("overflow");
+  VqVae model = initialised_model(tiny_config());
+  {
+    torch::NoGradGuard g;
+    for (auto& p : model->named_parameters())
+      if (p.key().rfind("decoder.", 0) == 0) p.value().fill_(60000.0);
+  }
+  save_vqvae(dir.string(), model, stats(0), stats(1), {}, /*half=*/true);
+  const MotionTokenizer tok = MotionTokenizer::load(dir.string());
+  const std::string error = error_of([&] { tok.decode({0, 1, 2}); });
+  EXPECT_NE(error.find((dir / kVqWeights).string() + ": decoding these tokens gives NaN or infinite motion"),
+            std::string::npos) << error;
+  fs::remove_all(dir);
 }
 
 // The size known before building is what the built network holds, so the limit on it is a limit on memory.

@@ -59,7 +59,8 @@ class WeightArchive : public ::testing::Test {
 
 TEST_F(WeightArchive, ShippedAndFreshlySavedArchivesPass) {
   EXPECT_EQ(error_of(bytes_), "");
-  for (const char* file : {"models/default/vqvae.pt", "models/default/diffusion.pt", "models/tokenizer/vqvae.pt"}) {
+  for (const char* file : {"models/default/vqvae.pt", "models/default/diffusion.pt", "models/tokenizer/vqvae.pt",
+                           "models/v4/vqvae.pt", "models/v4/diffusion.pt", "models/v4/repertoire.pt"}) {
     const fs::path shipped = fs::path(MODDM_SOURCE_DIR) / file;
     ASSERT_TRUE(fs::exists(shipped)) << shipped;
     EXPECT_EQ(read_checked_weight_archive(shipped.string(), model_file::kMaxNetworkValues * 4), read_file(shipped))
@@ -107,4 +108,31 @@ TEST_F(WeightArchive, RecordSizesOverTheLimitOrPastTheFileAreRefused) {
   std::string shifted = bytes_;
   shifted.erase(data + 40, 16);
   EXPECT_NE(error_of(shifted), "");
+}
+
+// LibTorch compiles an archive's TorchScript source as it reads it, and its parser crashed on a damaged one: only
+// the lines it writes for named tensors pass (plain and nested archives), anything else names its line.
+TEST(WeightArchiveSource, OnlyTheLinesOfAnArchiveOfNamedTensorsPass) {
+  const std::string archive =
+      "class Module(Module):\n"
+      "  __parameters__ = [\"layers.0.weight\", \"bias\", ]\n"
+      "  __buffers__ = []\n"
+      "  __annotations__ = []\n"
+      "  __annotations__[\"layers.0.weight\"] = Tensor\n"
+      "  bias : Tensor\n"
+      "  model : __torch__.___torch_mangle_0.Module\n"
+      "  step : int\n";
+  EXPECT_NO_THROW(check_archive_source(archive, "code/__torch__.py"));
+  for (const std::string& line :
+       {std::string("  x = 1 + 2"), std::string("class Module(Module): pass"), std::string("  __buffers__ = [\"a\"]"),
+        std::string("  __parameters__ = [\"a b\", ]"), std::string("  w : Tensor[0]"), std::string("  0w : Tensor"),
+        std::string("def forward(self):"), std::string("\x9dUAn\x83"), std::string("  model : __torch__.")}) {
+    try {
+      check_archive_source(archive + line + "\n", "code/__torch__.py");
+      ADD_FAILURE() << "accepted: " << line;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("code/__torch__.py line 9 is not what a weight archive holds"),
+                std::string::npos) << e.what();
+    }
+  }
 }
