@@ -89,6 +89,11 @@ torch::Tensor sample_tokens(const MaskAndReplaceSchedule& schedule, const X0Pred
     } else {
       log_x0 = torch::log_softmax(predict(x, t, false), -1).clamp_min(kLogZero);
     }
+    // Finite weights can still overflow: tokens drawn from NaN would look valid and decode to some other motion.
+    if (torch::isnan(log_x0).any().item<bool>())
+      throw std::runtime_error("the denoiser's prediction at step " + std::to_string(t) +
+                               " holds NaN (weights that overflow: a damaged diffusion.pt or a diverged training run); "
+                               "restore the model's files or retrain it");
     log_x0 = truncate(log_x0, options.truncation);
     if (keep.defined()) log_x0 = torch::where(keep_x0, given_x0, log_x0);
     if (s == 0) {

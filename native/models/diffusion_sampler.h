@@ -51,7 +51,8 @@ struct KnownTokens {
 
 // Samples `count` token sequences of `length` codes: starts from [MASK] (and the known tokens) at t = T, then for
 // each visited step draws k_s ~ p(k_s | k_t) from the (guided, truncated) x0 prediction. Reports (step, total) to
-// progress; throws Cancelled when it returns false. Returns [count, length] int64 codes.
+// progress; throws Cancelled when it returns false, std::runtime_error when a prediction holds NaN. Returns
+// [count, length] int64 codes.
 torch::Tensor sample_tokens(const MaskAndReplaceSchedule& schedule, const X0Predictor& predict, int64_t count,
                             int64_t length, const SamplingOptions& options, const ProgressFn& progress = {},
                             const KnownTokens& known = {});

@@ -165,6 +165,24 @@ TEST(DiffusionSampler, CancelsThroughTheProgressCallback) {
   EXPECT_THROW(sample_tokens(sch, predict, 1, L, o), std::invalid_argument);
 }
 
+// A denoiser whose weights overflow predicts NaN: an error, not tokens drawn from it.
+TEST(DiffusionSampler, APredictionHoldingNaNIsAnError) {
+  MaskAndReplaceSchedule sch(K, T);
+  X0Predictor predict = [&](const torch::Tensor& x, int64_t t, bool) {
+    torch::Tensor logits = torch::zeros({x.size(0), x.size(1), K});
+    if (t < T) logits[0][0][0] = NAN;
+    return logits;
+  };
+  SamplingOptions o;
+  try {
+    sample_tokens(sch, predict, 1, L, o);
+    ADD_FAILURE() << "sampled from NaN";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("prediction at step " + std::to_string(T - 1) + " holds NaN"),
+              std::string::npos) << e.what();
+  }
+}
+
 TEST(DiffusionInpainting, EverythingKnownComesBackUnchanged) {
   MaskAndReplaceSchedule sch(K, T);
   auto given = target_tokens(2);
