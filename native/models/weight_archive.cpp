@@ -57,6 +57,9 @@ Argument argument_of(unsigned char op) {
 void check_pickle(const std::string& bytes, uint64_t begin, uint64_t size, const std::string& name) {
   const uint64_t end = begin + size;
   uint64_t at = begin;
+  // Picklers number memo entries 0, 1, 2, ... in order; LibTorch's unpickler grows its memo table to whatever id it
+  // reads, so one damaged LONG_BINPUT would ask for gigabytes (found by fuzz_model_dir).
+  uint64_t memo_entries = 0;
   while (at < end) {
     const unsigned char op = static_cast<unsigned char>(bytes[at]);
     const uint64_t offset = at - begin;
@@ -86,6 +89,14 @@ void check_pickle(const std::string& bytes, uint64_t begin, uint64_t size, const
       case Argument::unknown:
         fail("pickle " + name + " holds an unknown opcode (" + std::to_string(op) + ") at byte " +
              std::to_string(offset));
+    }
+    if (op == 'q' || op == 'r') {  // BINPUT, LONG_BINPUT
+      const int width = op == 'q' ? 1 : 4;
+      const uint64_t id = field(bytes, at - width, width);
+      if (id > memo_entries)
+        fail("pickle " + name + " stores memo entry " + std::to_string(id) + " at byte " + std::to_string(offset) +
+             " after only " + std::to_string(memo_entries));
+      if (id == memo_entries) ++memo_entries;
     }
     if (length > end - at)
       fail("pickle " + name + " claims " + std::to_string(length) + " bytes at byte " + std::to_string(offset) +
