@@ -6,7 +6,10 @@
 #include <cctype>
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <memory>
 #include <stdexcept>
+#include <vector>
 
 namespace moddm {
 namespace {
@@ -54,57 +57,202 @@ Argument argument_of(unsigned char op) {
   }
 }
 
-void check_pickle(const std::string& bytes, uint64_t begin, uint64_t size, const std::string& name) {
-  const uint64_t end = begin + size;
-  uint64_t at = begin;
-  // Picklers number memo entries 0, 1, 2, ... in order; LibTorch's unpickler grows its memo table to whatever id it
-  // reads, so one damaged LONG_BINPUT would ask for gigabytes (found by fuzz_model_dir).
-  uint64_t memo_entries = 0;
-  while (at < end) {
-    const unsigned char op = static_cast<unsigned char>(bytes[at]);
-    const uint64_t offset = at - begin;
-    ++at;
-    if (op == '.') return;  // STOP
-    auto need = [&](uint64_t n) {
-      if (end - at < n) fail("pickle " + name + " ends inside the opcode at byte " + std::to_string(offset));
-    };
-    auto skip_line = [&] {
-      const size_t newline = bytes.find('\n', at);
-      if (newline == std::string::npos || newline >= end)
-        fail("pickle " + name + " ends inside the opcode at byte " + std::to_string(offset));
-      at = newline + 1;
-    };
-    uint64_t length = 0;
-    switch (argument_of(op)) {
-      case Argument::none: break;
-      case Argument::fixed1: need(1); at += 1; break;
-      case Argument::fixed2: need(2); at += 2; break;
-      case Argument::fixed4: need(4); at += 4; break;
-      case Argument::fixed8: need(8); at += 8; break;
-      case Argument::length1: need(1); length = field(bytes, at, 1); at += 1; break;
-      case Argument::length4: need(4); length = field(bytes, at, 4); at += 4; break;
-      case Argument::length8: need(8); length = field(bytes, at, 8); at += 8; break;
-      case Argument::line: skip_line(); break;
-      case Argument::two_lines: skip_line(); skip_line(); break;
-      case Argument::unknown:
-        fail("pickle " + name + " holds an unknown opcode (" + std::to_string(op) + ") at byte " +
-             std::to_string(offset));
-    }
-    if (op == 'q' || op == 'r') {  // BINPUT, LONG_BINPUT
-      const int width = op == 'q' ? 1 : 4;
-      const uint64_t id = field(bytes, at - width, width);
-      if (id > memo_entries)
-        fail("pickle " + name + " stores memo entry " + std::to_string(id) + " at byte " + std::to_string(offset) +
-             " after only " + std::to_string(memo_entries));
-      if (id == memo_entries) ++memo_entries;
-    }
-    if (length > end - at)
-      fail("pickle " + name + " claims " + std::to_string(length) + " bytes at byte " + std::to_string(offset) +
-           " with " + std::to_string(end - at) + " left");
-    at += length;
-  }
-  fail("pickle " + name + " ends before its STOP opcode");
+// What a weight archive's storage reference says: tensor record `record` holds at least `bytes`.
+struct StorageClaim {
+  std::string record;
+  uint64_t bytes;
+};
+
+// Bytes per element of the storage types a pickle names ("torch.HalfStorage"); 0 for any other.
+uint64_t element_bytes(const std::string& storage_type) {
+  static const std::map<std::string, uint64_t> sizes = {
+      {"torch.FloatStorage", 4}, {"torch.HalfStorage", 2},  {"torch.BFloat16Storage", 2}, {"torch.DoubleStorage", 8},
+      {"torch.LongStorage", 8},  {"torch.IntStorage", 4},   {"torch.ShortStorage", 2},    {"torch.CharStorage", 1},
+      {"torch.ByteStorage", 1},  {"torch.BoolStorage", 1}};
+  const auto it = sizes.find(storage_type);
+  return it == sizes.end() ? 0 : it->second;
 }
+
+// A pickle's opcodes run against a model of LibTorch's unpickler stack, strict where LibTorch is not: it pops an
+// empty stack or past a MARK, grows its memo table to whatever id it reads (gigabytes for one damaged LONG_BINPUT,
+// found by fuzz_model_dir) and sizes a tensor's storage by the element count its reference claims, whatever the
+// record behind it holds. The model keeps only strings, integers, globals and tuples, enough to read each storage
+// reference ("storage", type, key, device, element count) into a claim on a record.
+class PickleCheck {
+ public:
+  PickleCheck(const std::string& bytes, uint64_t begin, uint64_t size, const std::string& name)
+      : bytes_(bytes), begin_(begin), end_(begin + size), name_(name) {
+    const std::string data_pickle = "/data.pkl";
+    if (name.size() > data_pickle.size() &&
+        name.compare(name.size() - data_pickle.size(), data_pickle.size(), data_pickle) == 0)
+      records_ = name.substr(0, name.size() - data_pickle.size()) + "/data/";
+  }
+
+  void run(std::vector<StorageClaim>& claims) {
+    uint64_t at = begin_;
+    while (at < end_) {
+      const unsigned char op = static_cast<unsigned char>(bytes_[at]);
+      offset_ = at - begin_;
+      const uint64_t argument = ++at;
+      if (op == '.') return;  // STOP
+      auto need = [&](uint64_t n) {
+        if (end_ - at < n) fail("ends inside the opcode");
+      };
+      auto skip_line = [&] {
+        const size_t newline = bytes_.find('\n', at);
+        if (newline == std::string::npos || newline >= end_) fail("ends inside the opcode");
+        at = newline + 1;
+      };
+      uint64_t length = 0;
+      switch (argument_of(op)) {
+        case Argument::none: break;
+        case Argument::fixed1: need(1); at += 1; break;
+        case Argument::fixed2: need(2); at += 2; break;
+        case Argument::fixed4: need(4); at += 4; break;
+        case Argument::fixed8: need(8); at += 8; break;
+        case Argument::length1: need(1); length = field(bytes_, at, 1); at += 1; break;
+        case Argument::length4: need(4); length = field(bytes_, at, 4); at += 4; break;
+        case Argument::length8: need(8); length = field(bytes_, at, 8); at += 8; break;
+        case Argument::line: skip_line(); break;
+        case Argument::two_lines: skip_line(); skip_line(); break;
+        case Argument::unknown: fail("holds an unknown opcode (" + std::to_string(op) + ")");
+      }
+      if (length > end_ - at)
+        fail("claims " + std::to_string(length) + " bytes with " + std::to_string(end_ - at) + " left");
+      at += length;
+      step(op, argument, at, claims);
+    }
+    fail("ends before its STOP opcode");
+  }
+
+ private:
+  // Values are shared, as LibTorch's are: a memo entry read back many times is not copied each time.
+  struct Value;
+  using Ref = std::shared_ptr<const Value>;
+  struct Value {
+    enum class Kind { other, text, integer, global, tuple } kind = Kind::other;
+    std::string text;  // a string's, or a global's "module.name"
+    int64_t integer = 0;
+    std::vector<Ref> items;  // a tuple's
+  };
+
+  [[noreturn]] void fail(const std::string& what) const {
+    moddm::fail("pickle " + name_ + " " + what + " at byte " + std::to_string(offset_));
+  }
+
+  std::vector<Ref>& top() { return frames_.back(); }
+  Ref pop() {
+    if (top().empty()) fail("pops a value that is not there (or past a MARK)");
+    Ref v = std::move(top().back());
+    top().pop_back();
+    return v;
+  }
+  std::vector<Ref> pop_frame() {
+    if (frames_.size() < 2) fail("ends a MARK that was never set");
+    std::vector<Ref> items = std::move(frames_.back());
+    frames_.pop_back();
+    return items;
+  }
+  void push(Value v) { top().push_back(std::make_shared<const Value>(std::move(v))); }
+  void push_other() { top().push_back(other_); }
+
+  // The opcode `op`, whose argument lies in [argument, next), applied to the model.
+  void step(unsigned char op, uint64_t argument, uint64_t next, std::vector<StorageClaim>& claims) {
+    auto number = [&](int width) { return field(bytes_, argument, width); };
+    switch (op) {
+      case '(': frames_.emplace_back(); break;  // MARK
+      case 'q': case 'r': {  // BINPUT, LONG_BINPUT
+        const uint64_t id = number(op == 'q' ? 1 : 4);
+        if (id > memo_.size())
+          fail("stores memo entry " + std::to_string(id) + " after only " + std::to_string(memo_.size()));
+        if (top().empty()) fail("stores an empty stack in the memo");
+        if (id == memo_.size()) memo_.emplace_back();
+        memo_[id] = top().back();
+        break;
+      }
+      case 'h': case 'j': {  // BINGET, LONG_BINGET
+        const uint64_t id = number(op == 'h' ? 1 : 4);
+        if (id >= memo_.size()) fail("reads memo entry " + std::to_string(id) + ", which was never stored");
+        top().push_back(memo_[id]);
+        break;
+      }
+      case 'K': case 'M': push({Value::Kind::integer, {}, int64_t(number(op == 'K' ? 1 : 2)), {}}); break;
+      case 'J': push({Value::Kind::integer, {}, int64_t(int32_t(uint32_t(number(4)))), {}}); break;
+      case 0x8a: {  // LONG1: LibTorch reads only 8-byte ones
+        const uint64_t width = number(1);
+        push(width == 8 ? Value{Value::Kind::integer, {}, int64_t(field(bytes_, argument + 1, 8)), {}} : Value{});
+        break;
+      }
+      case 'X': case 0x8c: {  // BINUNICODE, SHORT_BINUNICODE
+        const uint64_t header = op == 'X' ? 4 : 1;
+        push({Value::Kind::text, bytes_.substr(argument + header, next - argument - header), 0, {}});
+        break;
+      }
+      case 'c': {  // GLOBAL "module\nname\n"
+        std::string text = bytes_.substr(argument, next - argument - 1);
+        std::replace(text.begin(), text.end(), '\n', '.');
+        push({Value::Kind::global, text, 0, {}});
+        break;
+      }
+      case 't': {  // TUPLE
+        Value tuple{Value::Kind::tuple, {}, 0, pop_frame()};
+        push(std::move(tuple));
+        break;
+      }
+      case 0x85: case 0x86: case 0x87: {  // TUPLE1, TUPLE2, TUPLE3
+        Value tuple{Value::Kind::tuple, {}, 0, {}};
+        for (int i = 0; i <= op - 0x85; ++i) tuple.items.insert(tuple.items.begin(), pop());
+        push(std::move(tuple));
+        break;
+      }
+      case 'l': case 'd': {  // LIST, DICT
+        if (pop_frame().size() % 2 != 0 && op == 'd') fail("builds a dict from an odd number of values");
+        push_other();
+        break;
+      }
+      case 'e': case 'u': {  // APPENDS, SETITEMS: onto the value below the MARK
+        const size_t values = pop_frame().size();
+        if (op == 'u' && values % 2 != 0) fail("sets items from an odd number of values");
+        if (top().empty()) fail("appends to a value that is not there");
+        break;
+      }
+      case 0x81: pop(); break;  // NEWOBJ: LibTorch drops its empty argument tuple
+      case 'R': case 'b':       // REDUCE, BUILD: a global's index and its argument make one value
+        pop();
+        pop();
+        push_other();
+        break;
+      case 'Q': claims.push_back(storage_claim(*pop())); push_other(); break;  // BINPERSID
+      case 0x80: break;                                                       // PROTO
+      default: push_other();  // a value, or an opcode LibTorch refuses
+    }
+  }
+
+  StorageClaim storage_claim(const Value& reference) const {
+    using Kind = Value::Kind;
+    const auto& v = reference.items;
+    if (reference.kind != Kind::tuple || v.size() != 5 || v[0]->kind != Kind::text || v[0]->text != "storage" ||
+        v[1]->kind != Kind::global || v[2]->kind != Kind::text || v[3]->kind != Kind::text ||
+        v[4]->kind != Kind::integer || v[4]->integer < 0)
+      fail("holds a storage reference that is not (\"storage\", type, key, device, element count)");
+    if (records_.empty()) fail("refers to a tensor record, which only data.pkl does");
+    const uint64_t element = element_bytes(v[1]->text);
+    if (element == 0) fail("names storage type " + v[1]->text + ", which no weight archive holds");
+    uint64_t bytes = 0;
+    if (__builtin_mul_overflow(uint64_t(v[4]->integer), element, &bytes))
+      fail("claims a storage of " + std::to_string(v[4]->integer) + " elements");
+    return {records_ + v[2]->text, bytes};
+  }
+
+  const std::string& bytes_;
+  const uint64_t begin_, end_;
+  const std::string& name_;
+  std::string records_;  // where data.pkl's storage keys are records; empty for other pickles
+  uint64_t offset_ = 0;
+  const Ref other_ = std::make_shared<const Value>();
+  std::vector<std::vector<Ref>> frames_ = std::vector<std::vector<Ref>>(1);  // the stack, split at each MARK
+  std::vector<Ref> memo_;
+};
 
 // A record's bytes as written: stored ones as they are, deflated ones inflated to their stated size.
 std::string record_bytes(const std::string& bytes, uint64_t data, uint64_t compressed, uint64_t size, uint64_t method,
@@ -232,6 +380,8 @@ void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
     directory = field(bytes, zip64_end + 48, 8);
   }
   const uint64_t limit = static_cast<uint64_t>(max_record_bytes);
+  std::map<std::string, uint64_t> record_sizes;
+  std::vector<StorageClaim> claims;
   uint64_t at = directory;
   for (uint64_t e = 0; e < entries; ++e) {
     if (field(bytes, at, 4) != 0x02014b50) fail("a damaged zip directory entry");
@@ -256,6 +406,8 @@ void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
       }
       x += 4 + length;
     }
+    // LibTorch finds records by name: with two of one name, the one checked need not be the one it reads.
+    if (!record_sizes.emplace(name, size).second) fail("the zip directory lists record " + name + " twice");
     if (method != 0 && method != 8)
       fail("record " + name + " uses zip compression method " + std::to_string(method) + " (only stored and deflate)");
     if (size > limit)
@@ -268,7 +420,7 @@ void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
       fail("record " + name + " runs past the end of the file (truncated)");
     if (is_pickle(name)) {
       if (method != 0) fail("pickle " + name + " is compressed; weight archives store their pickles as they are");
-      check_pickle(bytes, data, size, name);
+      PickleCheck(bytes, data, size, name).run(claims);
     }
     if (is_source(name)) {
       if (size > kLargestSource)
@@ -276,6 +428,13 @@ void check_weight_archive(const std::string& bytes, int64_t max_record_bytes) {
       check_archive_source(record_bytes(bytes, data, compressed, size, method, name), name);
     }
     at += 46 + name_length + extra_length + comment_length;
+  }
+  for (const StorageClaim& claim : claims) {
+    const auto record = record_sizes.find(claim.record);
+    if (record == record_sizes.end()) fail("a tensor's storage is record " + claim.record + ", which the archive lacks");
+    if (record->second < claim.bytes)
+      fail("a tensor's storage claims " + std::to_string(claim.bytes) + " bytes of record " + claim.record +
+           ", which holds " + std::to_string(record->second));
   }
 }
 

@@ -462,7 +462,7 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
 TEST(ModelFile, DamagedArchivesFoundByTheFuzzerAreCorruptFileErrors) {
   for (const char* seed : {"regression_jit_error_report", "regression_strides_past_storage",
                            "regression_stride_overflow", "regression_torchscript_source_crash",
-                           "regression_pickle_memo_id"}) {
+                           "regression_pickle_memo_id", "regression_storage_key_of_a_smaller_record"}) {
     std::ifstream in(fs::path(MODDM_SOURCE_DIR) / "native/fuzz/seeds/model_dir" / seed, std::ios::binary);
     const std::string input((std::istreambuf_iterator<char>(in)), {});
     const size_t marker = input.find("\n#WEIGHTS\n");

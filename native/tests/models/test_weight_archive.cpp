@@ -93,6 +93,33 @@ TEST_F(WeightArchive, AnUnknownPickleOpcodeIsRefused) {
   EXPECT_NE(error_of(forged).find("unknown opcode (254)"), std::string::npos) << error_of(forged);
 }
 
+// LibTorch's unpickler trusts a memo id (it grows its table to it), the element count of a storage reference (it
+// reads that many from whatever record the key names) and its stack (it pops what is not there): each is checked.
+TEST_F(WeightArchive, PickleValuesLibTorchTrustsAreChecked) {
+  const size_t pickle = bytes_.find("data.pkl");
+  auto forged_at = [&](const std::string& found, const std::string& replacement) {
+    std::string forged = bytes_;
+    const size_t at = forged.find(found, pickle);
+    EXPECT_NE(at, std::string::npos) << found;
+    forged.replace(at, found.size(), replacement);
+    return error_of(forged);
+  };
+  // The first BINPUT stores memo entry 0; entry 200 before it is refused.
+  EXPECT_NE(forged_at(std::string("Module\nq\x00", 9), std::string("Module\nq\xc8", 9))
+                .find("stores memo entry 200 after only 0"), std::string::npos);
+  // The 12-float weight's storage key "1" turned into the 4-float bias's "0": 48 bytes claimed of a 16-byte record.
+  const std::string weight_key = std::string("X\x01\0\0\0" "1", 6);
+  const std::string error = forged_at(weight_key, std::string("X\x01\0\0\0" "0", 6));
+  EXPECT_NE(error.find("claims 48 bytes of record"), std::string::npos) << error;
+  EXPECT_NE(error.find("/data/0, which holds 16"), std::string::npos) << error;
+  EXPECT_NE(forged_at(weight_key, std::string("X\x01\0\0\0" "7", 6)).find("/data/7, which the archive lacks"),
+            std::string::npos);
+  EXPECT_NE(forged_at("storage", "storagf").find("storage reference that is not"), std::string::npos);
+  // REDUCE as the first opcode pops what is not there.
+  EXPECT_NE(forged_at("\x80\x02" "c__torch__", "\x80\x02" "R__torch__").find("pops a value that is not there"),
+            std::string::npos);
+}
+
 TEST_F(WeightArchive, RecordSizesOverTheLimitOrPastTheFileAreRefused) {
   // The limit: the 48-byte weight record is fine at 48 and refused at 47.
   EXPECT_EQ(error_of(bytes_, 4096), "");
