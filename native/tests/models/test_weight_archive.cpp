@@ -8,6 +8,8 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <utility>
+#include <vector>
 
 #include "models/model_file.h"
 #include "models/weight_archive.h"
@@ -29,6 +31,30 @@ std::string error_of(const std::string& bytes, int64_t limit = int64_t(1) << 30)
     return e.what();
   }
   return "";
+}
+
+// A string literal's bytes, NULs included.
+template <size_t N>
+std::string bytes_of(const char (&literal)[N]) {
+  return std::string(literal, N - 1);
+}
+
+// A zip archive of stored records, as LibTorch writes them (no CRCs: the check does not read them).
+std::string stored_zip(const std::vector<std::pair<std::string, std::string>>& records) {
+  auto le = [](uint64_t v, int n) {
+    std::string out;
+    for (int i = 0; i < n; ++i) out += char((v >> (8 * i)) & 0xff);
+    return out;
+  };
+  std::string zip, directory;
+  for (const auto& [name, data] : records) {
+    const std::string sizes = le(0, 4) + le(data.size(), 4) + le(data.size(), 4) + le(name.size(), 2) + le(0, 2);
+    directory += le(0x02014b50, 4) + le(0, 2) + le(0, 2) + le(0, 2) + le(0, 2) + le(0, 4) + sizes + le(0, 2) +
+                 le(0, 2) + le(0, 2) + le(0, 4) + le(zip.size(), 4) + name;
+    zip += le(0x04034b50, 4) + le(0, 2) + le(0, 2) + le(0, 2) + le(0, 4) + sizes + name + data;
+  }
+  return zip + directory + le(0x06054b50, 4) + le(0, 4) + le(records.size(), 2) + le(records.size(), 2) +
+         le(directory.size(), 4) + le(zip.size(), 4) + le(0, 2);
 }
 
 class WeightArchive : public ::testing::Test {
@@ -118,6 +144,22 @@ TEST_F(WeightArchive, PickleValuesLibTorchTrustsAreChecked) {
   // REDUCE as the first opcode pops what is not there.
   EXPECT_NE(forged_at("\x80\x02" "c__torch__", "\x80\x02" "R__torch__").find("pops a value that is not there"),
             std::string::npos);
+}
+
+// The check's model shares values as LibTorch does: a tuple of a memo entry twice, stored and read back so forty
+// times, is 2^40 values if each read copied it, and a few hundred bytes of pickle.
+TEST(WeightArchivePickle, AMemoEntryReadBackManyTimesIsNotCopied) {
+  std::string pickle = bytes_of("\x80\x02K\x01q\x00");
+  for (int i = 0; i < 40; ++i) pickle += std::string("(h") + char(i) + 'h' + char(i) + "tq" + char(i + 1);
+  pickle += ".";
+  EXPECT_EQ(error_of(stored_zip({{"m/data.pkl", pickle}})), "");
+  // And the zip helper is a real archive: a storage reference to a record it lacks is found.
+  const std::string reference = bytes_of("\x80\x02(X\x07\0\0\0storagectorch\nFloatStorage\nX\x01\0\0\0" "0X\x03\0\0\0cpuK\x04tQ.");
+  EXPECT_NE(error_of(stored_zip({{"m/data.pkl", reference}})).find("record m/data/0, which the archive lacks"),
+            std::string::npos);
+  EXPECT_EQ(error_of(stored_zip({{"m/data.pkl", reference}, {"m/data/0", std::string(16, '\0')}})), "");
+  EXPECT_NE(error_of(stored_zip({{"m/data.pkl", reference}, {"m/data/0", std::string(15, '\0')}}))
+                .find("claims 16 bytes of record m/data/0, which holds 15"), std::string::npos);
 }
 
 TEST_F(WeightArchive, RecordSizesOverTheLimitOrPastTheFileAreRefused) {
