@@ -88,7 +88,7 @@ Repertoire Repertoire::build(const std::vector<std::string>& captions, const std
 }
 
 void Repertoire::save(const std::string& dir) const {
-  // One read from a format-1 file has no clip lengths and is written back as format 1, which it still is.
+  // A repertoire read from a format-1 file has no clip lengths: it is written back as format 1.
   nlohmann::json m = {{"format", kFormat},
                       {"format_version", records_seconds() ? kFormatVersion : kOldestFormatVersion},
                       {"weights", kTensors},

@@ -57,6 +57,10 @@ Argument argument_of(unsigned char op) {
   }
 }
 
+bool ends_with(const std::string& text, const std::string& tail) {
+  return text.size() >= tail.size() && text.compare(text.size() - tail.size(), tail.size(), tail) == 0;
+}
+
 // What a weight archive's storage reference says: tensor record `record` holds at least `bytes`.
 struct StorageClaim {
   std::string record;
@@ -83,9 +87,7 @@ class PickleCheck {
   PickleCheck(const std::string& bytes, uint64_t begin, uint64_t size, const std::string& name)
       : bytes_(bytes), begin_(begin), end_(begin + size), name_(name) {
     const std::string data_pickle = "/data.pkl";
-    if (name.size() > data_pickle.size() &&
-        name.compare(name.size() - data_pickle.size(), data_pickle.size(), data_pickle) == 0)
-      records_ = name.substr(0, name.size() - data_pickle.size()) + "/data/";
+    if (ends_with(name, data_pickle)) records_ = name.substr(0, name.size() - data_pickle.size()) + "/data/";
   }
 
   void run(std::vector<StorageClaim>& claims) {
@@ -332,14 +334,11 @@ bool is_source_line(const std::string& line) {
 }
 
 bool is_source(const std::string& name) {
-  return name.find("/code/") != std::string::npos && name.size() > 3 && name.compare(name.size() - 3, 3, ".py") == 0;
+  return name.find("/code/") != std::string::npos && ends_with(name, ".py");
 }
 
 bool is_pickle(const std::string& name) {
-  const auto ends_with = [&](const std::string& tail) {
-    return name.size() >= tail.size() && name.compare(name.size() - tail.size(), tail.size(), tail) == 0;
-  };
-  return ends_with(".pkl") || ends_with("_pkl");
+  return ends_with(name, ".pkl") || ends_with(name, "_pkl");
 }
 
 }  // namespace

@@ -458,7 +458,8 @@ TEST(ModelFile, RefusesDamagedOrForeignFilesWithClearMessages) {
 // ("Unknown type name '__tor'"), which escaped the loader's handling of c10::Error; one holds a tensor whose strides
 // reach past its storage, which ATen refused only when the loader read its values; one has a stride of 2^62, whose
 // product with the size overflowed 64 bits in the loader's own check; one points its TorchScript source record at
-// other bytes, on which LibTorch's parser crashed.
+// other bytes, on which LibTorch's parser crashed; one stores a memo id past its memo, for which LibTorch reserved
+// 10 GB; one names a smaller record as a tensor's storage, which LibTorch read past.
 TEST(ModelFile, DamagedArchivesFoundByTheFuzzerAreCorruptFileErrors) {
   for (const char* seed : {"regression_jit_error_report", "regression_strides_past_storage",
                            "regression_stride_overflow", "regression_torchscript_source_crash",

@@ -131,14 +131,14 @@ TEST_F(WeightArchive, PickleValuesLibTorchTrustsAreChecked) {
     return error_of(forged);
   };
   // The first BINPUT stores memo entry 0; entry 200 before it is refused.
-  EXPECT_NE(forged_at(std::string("Module\nq\x00", 9), std::string("Module\nq\xc8", 9))
+  EXPECT_NE(forged_at(bytes_of("Module\nq\x00"), bytes_of("Module\nq\xc8"))
                 .find("stores memo entry 200 after only 0"), std::string::npos);
   // The 12-float weight's storage key "1" turned into the 4-float bias's "0": 48 bytes claimed of a 16-byte record.
-  const std::string weight_key = std::string("X\x01\0\0\0" "1", 6);
-  const std::string error = forged_at(weight_key, std::string("X\x01\0\0\0" "0", 6));
+  const std::string weight_key = bytes_of("X\x01\0\0\0" "1");
+  const std::string error = forged_at(weight_key, bytes_of("X\x01\0\0\0" "0"));
   EXPECT_NE(error.find("claims 48 bytes of record"), std::string::npos) << error;
   EXPECT_NE(error.find("/data/0, which holds 16"), std::string::npos) << error;
-  EXPECT_NE(forged_at(weight_key, std::string("X\x01\0\0\0" "7", 6)).find("/data/7, which the archive lacks"),
+  EXPECT_NE(forged_at(weight_key, bytes_of("X\x01\0\0\0" "7")).find("/data/7, which the archive lacks"),
             std::string::npos);
   EXPECT_NE(forged_at("storage", "storagf").find("storage reference that is not"), std::string::npos);
   // REDUCE as the first opcode pops what is not there.
