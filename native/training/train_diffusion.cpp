@@ -11,6 +11,7 @@
 #include <fstream>
 #include <map>
 #include <numeric>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -430,6 +431,8 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   auto gen = at::make_generator<at::CPUGeneratorImpl>(o.seed);
   std::mt19937_64 rng(o.seed);
   TrainingState state;
+  std::optional<ParameterAverage> average;
+  if (o.weight_average > 0) average.emplace(*model, o.weight_average);
   const auto write_extra = [&](torch::serialize::OutputArchive& archive) {
     archive.write("config", string_tensor(model->config().to_json().dump()));
     archive.write("vocabulary", string_tensor(vocabulary.to_json().dump()));
@@ -437,6 +440,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     archive.write("step_counts", step_sampler.counts());
     archive.write("torch_rng", gen.get_state());
     archive.write("batch_rng", rng_tensor(rng));
+    if (average) average->write(archive);
   };
   if (resuming) {
     state = checkpoint.load(*model, optimizer, [&](torch::serialize::InputArchive& archive) {
@@ -445,8 +449,13 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
       step_sampler.counts().copy_(read("step_counts"));
       gen.set_state(read("torch_rng"));
       set_rng(rng, read("batch_rng"));
+      if (average && !average->read(archive, checkpoint.path())) average.reset();
     });
     log("resumed from " + checkpoint.path() + " at step " + std::to_string(state.step));
+    if (o.weight_average > 0 && !average) {
+      average.emplace(*model, o.weight_average);
+      log("the checkpoint holds no weight average: it starts from the checkpoint's weights");
+    }
   }
   const auto csv = open_training_log(log_path, "step,lr,loss,vb,aux,val_loss,val_vb,val_aux,iterations_per_second",
                                      resuming, state.step, ranks);
@@ -456,6 +465,9 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     return n;
   }();
   log("model: " + std::to_string(num_params) + " parameters; config " + config.to_json().dump());
+  if (average)
+    log("validating and saving the weights' moving average (decay " + format_figure(average->decay(), 6) + ", " +
+        std::to_string(average->updates()) + " updates so far)");
   if (ranks.world_size() > 1)
     log("data-parallel: " + std::to_string(ranks.world_size()) + " ranks, " + std::to_string(o.batch / ranks.world_size()) +
         " rows of each batch of " + std::to_string(o.batch) + " per rank; " +
@@ -490,12 +502,12 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
                         {"best_validation", result.best.to_json()},
                         {"last_train_loss", result.last_train_loss},
                         {"parameters", num_params},
+                        {"weight_average", average ? nlohmann::json{{"decay", average->decay()}, {"updates", average->updates()}} : nlohmann::json()},
                         {"command_line", o.command_line}};
     return s;
   };
   // Every rank validates (the same samples, the same result), so that none waits on rank 0 past the timeout.
-  auto run_validation = [&](int64_t step) {
-    if (val_segments.empty()) return;
+  auto validate_and_keep = [&](int64_t step) {
     DiffusionValidation v =
         validate_diffusion(model, schedule, val_clips, val_segments, o.val_samples, o.batch, o.seed + 7, captions);
     result.last = v;
@@ -508,6 +520,13 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     log("step " + std::to_string(step) + ": validation loss " + format_figure(v.loss, 5) + " (vb " +
         format_figure(v.vb, 5) + ", -log p(x0) " + format_figure(v.aux, 5) + "); best at step " +
         std::to_string(state.best_step));
+  };
+  auto run_validation = [&](int64_t step) {
+    if (val_segments.empty()) return;
+    if (average)
+      average->with_averages(*model, [&] { validate_and_keep(step); });
+    else
+      validate_and_keep(step);
   };
 
   model->train();
@@ -565,6 +584,7 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     ranks.average_gradients(model->parameters());
     if (o.clip_grad_norm > 0) torch::nn::utils::clip_grad_norm_(model->parameters(), o.clip_grad_norm);
     optimizer.step();
+    if (average) average->update(*model);
     step_sampler.update(t, ranks.gather_rows(l.vb.detach(), o.batch));
     const double rows_share = 1.0 / static_cast<double>(o.batch);
     return std::vector<double>{l.loss.item<double>() * share, l.vb.sum().item<double>() * rows_share,
@@ -587,8 +607,13 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   };
   hooks.save_checkpoint = [&] { checkpoint.save(*model, optimizer, trainer.state(), write_extra); };
   result.interrupted = trainer.run(hooks);
-  if (val_segments.empty() && !result.interrupted && ranks.is_main())
-    save_diffusion(o.model_dir, model, vocabulary, summary(state.step));
+  if (val_segments.empty() && !result.interrupted && ranks.is_main()) {
+    const auto save = [&] { save_diffusion(o.model_dir, model, vocabulary, summary(state.step)); };
+    if (average)
+      average->with_averages(*model, save);
+    else
+      save();
+  }
   result.step = state.step;
   result.seconds = state.seconds;
   result.best_step = state.best_step;

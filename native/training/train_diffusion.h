@@ -130,6 +130,10 @@ struct TrainDiffusionOptions {
   // validation captions are not drawn as its training captions are (caption_balance), so that their loss does not
   // say which step is best.
   bool keep_last = false;
+  // Decay of an exponential moving average of the weights (ParameterAverage), validated and saved as the model in
+  // place of the trained weights; checkpointed with them. 0: off, as runs before the option; about 0.999 for a run
+  // of a few thousand steps.
+  double weight_average = 0.0;
   std::string command_line;
   ProgressFn progress;
   std::function<void(const std::string&)> log;

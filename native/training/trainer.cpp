@@ -90,6 +90,64 @@ TrainingState CheckpointFile::load(torch::nn::Module& model, torch::optim::Optim
   return state;
 }
 
+ParameterAverage::ParameterAverage(const torch::nn::Module& model, double decay) : decay_(decay) {
+  if (!(decay > 0 && decay < 1)) throw std::invalid_argument("the weight average's decay must be in (0, 1), got " + format_figure(decay));
+  const torch::NoGradGuard no_grad;
+  for (const auto& p : model.named_parameters()) {
+    names_.push_back(p.key());
+    averages_.push_back(p.value().detach().clone());
+  }
+}
+
+void ParameterAverage::update(const torch::nn::Module& model) {
+  const double d = std::min(decay_, double(1 + updates_) / double(10 + updates_));
+  const torch::NoGradGuard no_grad;
+  const auto params = model.named_parameters();
+  if (params.size() != names_.size()) throw std::logic_error("ParameterAverage::update: another model");
+  for (size_t i = 0; i < names_.size(); ++i) averages_[i].mul_(d).add_(params[names_[i]].detach(), 1.0 - d);
+  ++updates_;
+}
+
+void ParameterAverage::with_averages(torch::nn::Module& model, const std::function<void()>& use) const {
+  struct Swap {  // puts the trained parameters back however `use` ends
+    std::vector<torch::Tensor> params, trained;
+    ~Swap() {
+      const torch::NoGradGuard no_grad;
+      for (size_t i = 0; i < params.size(); ++i) params[i].copy_(trained[i]);
+    }
+  } swap;
+  const auto params = model.named_parameters();
+  const torch::NoGradGuard no_grad;
+  for (size_t i = 0; i < names_.size(); ++i) {
+    swap.params.push_back(params[names_[i]]);
+    swap.trained.push_back(swap.params.back().detach().clone());
+    swap.params.back().copy_(averages_[i]);
+  }
+  use();
+}
+
+void ParameterAverage::write(torch::serialize::OutputArchive& archive) const {
+  torch::serialize::OutputArchive averages;
+  for (size_t i = 0; i < names_.size(); ++i) averages.write(names_[i], averages_[i]);
+  archive.write("average", averages);
+  archive.write("average_updates", torch::tensor(updates_, torch::kLong));
+}
+
+bool ParameterAverage::read(torch::serialize::InputArchive& archive, const std::string& path) {
+  torch::Tensor count;
+  if (!archive.try_read("average_updates", count)) return false;
+  const model_file::TensorMap averages = model_file::read_archive_tensors(archive, "average");
+  for (size_t i = 0; i < names_.size(); ++i) {
+    const auto it = averages.find(names_[i]);
+    if (it == averages.end() || !it->second.sizes().equals(averages_[i].sizes()))
+      throw std::runtime_error("checkpoint " + path + ": its weight average does not match the model (" + names_[i] +
+                               "); delete the checkpoint to start afresh");
+    averages_[i].copy_(it->second);
+  }
+  updates_ = count.item<int64_t>();
+  return true;
+}
+
 std::string format_figure(double v, int precision) {
   char buf[64];
   std::snprintf(buf, sizeof buf, "%.*g", precision, v);

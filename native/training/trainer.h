@@ -60,6 +60,32 @@ class CheckpointFile {
   std::string path_, best_key_;
 };
 
+// An exponential moving average of a model's parameters, the weights a diffusion model is sampled with in
+// VQ-Diffusion and MDM: it smooths the step-to-step noise of the trained weights. The decay ramps up as
+// min(decay, (1 + n) / (10 + n)) over the n updates so far, so that the first updates do not keep the starting
+// weights for thousands of steps.
+class ParameterAverage {
+ public:
+  ParameterAverage(const torch::nn::Module& model, double decay);
+  double decay() const { return decay_; }
+  int64_t updates() const { return updates_; }
+  // After each optimiser step.
+  void update(const torch::nn::Module& model);
+  // Runs `use` with the model's parameters replaced by their averages; the trained ones are back afterwards,
+  // even when `use` throws.
+  void with_averages(torch::nn::Module& model, const std::function<void()>& use) const;
+  // In a checkpoint: `average/<parameter>` and the update count.
+  void write(torch::serialize::OutputArchive& archive) const;
+  // Restores a written average; false when the archive holds none (a checkpoint from a run without it).
+  bool read(torch::serialize::InputArchive& archive, const std::string& path);
+
+ private:
+  double decay_;
+  int64_t updates_ = 0;
+  std::vector<std::string> names_;
+  std::vector<torch::Tensor> averages_;  // in the order of names_, the model's named parameters
+};
+
 struct TrainerOptions {
   int64_t iterations = 1;  // the schedule's end
   int64_t stop_after = 0;  // stop there (0: at `iterations`); the checkpoint resumes the schedule exactly

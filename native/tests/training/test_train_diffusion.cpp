@@ -153,6 +153,53 @@ TEST(TrainDiffusion, StopAfterEndsEarlyAndTheResumeMatchesAStraightRun) {
   for (const auto& [name, t] : a) EXPECT_TRUE(torch::equal(t, b.at(name))) << name;
 }
 
+// The tensors a checkpoint holds under `key` ("model": the trained weights, "average": their moving average).
+model_file::TensorMap checkpoint_tensors(const fs::path& model_dir, const std::string& key) {
+  torch::serialize::InputArchive archive;
+  archive.load_from((model_dir / kDiffusionCheckpoint).string());
+  return model_file::read_archive_tensors(archive, key);
+}
+
+TEST(TrainDiffusion, AWeightAverageIsWhatIsSavedAndItResumesExactly) {
+  TinySetup s;
+  auto o = s.options(30);
+  o.weight_average = 0.9;
+  o.keep_last = true;  // the model saved is the last step's average
+  train_diffusion(o);
+  Vocabulary vocabulary;
+  nlohmann::json manifest;
+  const auto saved = model_file::module_tensors(*load_diffusion(s.model.string(), vocabulary, manifest));
+  EXPECT_EQ(manifest["training"]["weight_average"]["decay"], 0.9);
+  EXPECT_EQ(manifest["training"]["weight_average"]["updates"], 30);
+  const auto averages = checkpoint_tensors(s.model, "average"), trained = checkpoint_tensors(s.model, "model");
+  bool differs = false;
+  for (const auto& [name, t] : saved) {
+    EXPECT_TRUE(torch::equal(t, averages.at(name))) << name;
+    differs = differs || !torch::equal(t, trained.at(name));
+  }
+  EXPECT_TRUE(differs) << "the saved model is the trained weights, not their average";
+
+  // Stopped at step 10 and resumed, the average goes on as in the straight run.
+  const fs::path resumed = s.tokenizer_copy("resumed");
+  auto r = o;
+  r.model_dir = resumed.string();
+  r.stop_after = 10;
+  train_diffusion(r);
+  r.stop_after = 0;
+  r.resume = true;
+  train_diffusion(r);
+  const auto again = model_file::module_tensors(*load_diffusion(resumed.string(), vocabulary, manifest));
+  for (const auto& [name, t] : saved) EXPECT_TRUE(torch::equal(t, again.at(name))) << name;
+
+  // Averaging changes what is saved, never what is trained.
+  const fs::path plain = s.tokenizer_copy("plain");
+  auto p = s.options(30);
+  p.model_dir = plain.string();
+  p.keep_last = true;
+  train_diffusion(p);
+  for (const auto& [name, t] : checkpoint_tensors(plain, "model")) EXPECT_TRUE(torch::equal(t, trained.at(name))) << name;
+}
+
 TEST(TrainDiffusion, InitFromGrowsTheVocabularyByTheNewCaptionsWords) {
   TinySetup s;
   train_diffusion(s.options(20));
