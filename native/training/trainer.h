@@ -60,8 +60,8 @@ class CheckpointFile {
   std::string path_, best_key_;
 };
 
-// An exponential moving average of a model's parameters, the weights a diffusion model is sampled with in
-// VQ-Diffusion and MDM: it smooths the step-to-step noise of the trained weights. The decay ramps up as
+// An exponential moving average of a model's parameters, which VQ-Diffusion's trainer keeps and samples with: it
+// smooths the step-to-step noise of the trained weights. The decay ramps up as
 // min(decay, (1 + n) / (10 + n)) over the n updates so far, so that the first updates do not keep the starting
 // weights for thousands of steps.
 class ParameterAverage {
