@@ -50,6 +50,27 @@ def test_empty_prompt_is_unconditional_with_a_warning():
     assert "the prompt is empty, so the motion is unconditional" in result.stdout, result.stdout[-2000:]
 
 
+def test_lengths_from_the_text():
+    """--seconds auto with a model that reads sentences: each prompt as long as the training motions near it; a row
+    with its own duration keeps it; a model with its own vocabulary says what to give instead."""
+    v4 = os.path.join(SOURCE_DIR, "models", "v4")
+    folder = tempfile.mkdtemp(prefix="moddm_batch_auto_")
+    prompts = os.path.join(folder, "prompts.csv")
+    with open(prompts, "w") as f:
+        f.write("prompt,seconds,seed\n"
+                "a person jogs forward,,1\n"
+                "a woman waves at a friend,,2\n"
+                "a person walks forward,2.4,3\n")
+    out = os.path.join(folder, "out")
+    result = run_batch("--prompts", prompts, "--out", out, "--seconds", "auto", "--steps", "5", "--model", v4)
+    assert result.returncode == 0, (result.returncode, result.stdout[-2000:], result.stderr[-2000:])
+    frames = [int(open(os.path.join(out, name)).read().split("Frames: ")[1].split()[0]) for name in sorted(os.listdir(out))]
+    assert 40 <= frames[0] <= 100 and frames[1] > 100 and frames[2] == 48, frames  # a jog ~3 s, a wave ~7 s
+    v3 = run_batch("--prompts", prompts, "--out", os.path.join(folder, "v3"), "--seconds", "auto", "--steps", "5",
+                   "--model", MODEL_DIR)
+    assert v3.returncode == 1 and "give the length in seconds instead" in v3.stdout + v3.stderr, v3.stdout[-2000:]
+
+
 def test_missing_prompt_file():
     result = run_batch("--prompts", "/nonexistent/prompts.txt", "--out", tempfile.mkdtemp())
     assert result.returncode != 0 and "no prompt file" in result.stderr + result.stdout, result.stderr
@@ -69,7 +90,9 @@ suite.run(test_no_model)
 if have_generator():
     suite.run(test_three_prompts_one_invalid)
     suite.run(test_empty_prompt_is_unconditional_with_a_warning)
+    suite.run(test_lengths_from_the_text)
 else:
+    suite.skip(test_lengths_from_the_text, "needs the trained models and the _moddm module")
     suite.skip(test_empty_prompt_is_unconditional_with_a_warning, "needs the trained model and the _moddm module")
     suite.skip(test_three_prompts_one_invalid,
                f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")

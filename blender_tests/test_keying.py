@@ -250,6 +250,30 @@ def test_repertoire_report_of_a_model_that_reads_sentences():
     print(f"  {report[:160]}...")
 
 
+def test_lengths_from_the_text_of_a_model_that_reads_sentences():
+    v4 = os.path.join(SOURCE_DIR, "models", "v4")
+    request = generation.Request("a person jogs forward, then a woman waves at a friend", steps=5,
+                                 lengths_from_text=True)
+    features = generation.generate(request, v4)
+    parts = generation.clauses(v4, request.prompt, "auto")
+    assert features.shape[1] == round(sum(s for _, s in parts) * 20), (features.shape, parts)
+    assert parts[0][1] < 5.0 < parts[1][1], parts  # a jog lasts about 3 s, a wave about 7 s
+    assert generation.lengths_from_text(True, generation.limits(v4))
+    assert not generation.lengths_from_text(True, None), "a setting for a model not loaded yet holds nothing"
+    v3_limits = generation.limits(os.path.join(SOURCE_DIR, "models", "default"))
+    assert not generation.lengths_from_text(True, v3_limits)
+    for wrong, message in ((dict(segments=[("a person jogs", 2.0)]), "segments have their own lengths"),
+                           (dict(limits=v3_limits), "does not read sentences")):
+        limits = wrong.pop("limits", None)
+        try:
+            generation.Request("a person jogs", lengths_from_text=True, **wrong).validate(limits)
+        except generation.ModdmError as error:
+            assert message in str(error), error
+        else:
+            raise AssertionError(f"lengths from the text with {wrong or 'v3'} must be refused")
+    print(f"  {parts}")
+
+
 def test_cancel_through_progress():
     calls = []
 
@@ -273,7 +297,8 @@ for test in (test_reference_armature, test_fixture_keys_reproduce_joints, test_e
     suite.run(test)
 for test in (test_generated_motion_keys_reproduce_joints, test_generate_operator_variations,
              test_unknown_words_reported, test_coverage_warning_reaches_the_report,
-             test_repertoire_report_of_a_model_that_reads_sentences, test_cancel_through_progress):
+             test_repertoire_report_of_a_model_that_reads_sentences,
+             test_lengths_from_the_text_of_a_model_that_reads_sentences, test_cancel_through_progress):
     if have_generator():
         suite.run(test)
     else:

@@ -267,11 +267,42 @@ def test_long_prompt_reported():
         preferences.model_dir = ""
 
 
+def test_lengths_from_the_text():
+    """The checkbox is drawn for a model that reads sentences, and the motion then lasts what its clauses ask (the
+    clause hint says how long each is); a model with its own vocabulary neither draws it nor uses it."""
+    rig = create_reference_armature(bpy.context)
+    prompt = "a person jogs forward, then a woman waves at a friend"
+    scene = bpy.context.scene
+    try:
+        for model_dir in (MODEL_DIR, SENTENCE_MODEL_DIR):
+            preferences.model_dir = model_dir
+            reads = generation.limits(model_dir)["reads_sentences"]  # loaded: the panel draws what it can do
+            settings = settings_for(rig, prompt=prompt, seconds=8.0)
+            settings.lengths_from_text = True
+            log = []
+            panel.MODDM_PT_generate.draw(type("Panel", (), {"layout": Recorder(log)})(), bpy.context)
+            drawn = [rna.identifier for kind, rna, _, _ in log if kind == "prop"]
+            assert ("lengths_from_text" in drawn) == reads, (model_dir, drawn)
+            parts = generation.clauses(model_dir, prompt, "auto" if reads else 8.0)
+            hints = [text for kind, _, text, _ in log if kind == "label" and text[:3] in ("1. ", "2. ")]
+            assert hints == [f"{i}. {c} ({s:.1f} s)" for i, (c, s) in enumerate(parts, start=1)], (hints, parts)
+            assert bpy.ops.moddm.generate() == {'FINISHED'}
+            start, end = rig.animation_data.action.frame_range
+            seconds = (end - start) / (scene.render.fps / scene.render.fps_base)
+            expected = sum(s for _, s in parts) - 0.05  # keys span the frames between the first and the last
+            assert abs(seconds - expected) < 0.1, (model_dir, seconds, parts)
+            assert (abs(seconds - 7.95) < 0.1) != reads, (model_dir, seconds)
+            print(f"  {os.path.basename(model_dir)}: {seconds:.2f} s {parts}")
+    finally:
+        preferences.model_dir = ""
+        bpy.context.scene.moddm.lengths_from_text = False
+
+
 suite = Suite("test_panel")
 suite.run(test_labels_fit_sidebar)
 suite.run(test_reference_armature_clear_of_scene)
 for test in (test_limits_refused_before_start, test_duration_field_from_model, test_undo_cancels_running_job,
-             test_empty_prompt_unconditional, test_long_prompt_reported):
+             test_empty_prompt_unconditional, test_long_prompt_reported, test_lengths_from_the_text):
     if not have_generator():
         suite.skip(test, f"needs _moddm.Generator and a trained model in {MODEL_DIR} (or MODDM_MODEL_DIR)")
     elif test in (test_limits_refused_before_start, test_empty_prompt_unconditional) and not os.path.isfile(CLI):

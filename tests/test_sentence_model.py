@@ -57,3 +57,24 @@ def test_a_run_longer_than_its_training_clips_is_sampled_in_pieces_when_asked(v4
     [wave] = v4.coverage("a woman waves at a friend")
     v4.generate("a woman waves at a friend", seconds=5, seed=1, steps=5, pieces=True)
     assert wave["repertoire"]["clip_seconds"] > 5.0 and v4.last_plan["segments"][0]["piece_frames"] == 0
+
+
+def test_lengths_from_the_text_are_those_of_the_training_clips_near_each_clause(v4):
+    [run] = v4.coverage("a person jogs forward")
+    [wave] = v4.coverage("a woman waves at a friend")
+    prompt = "a person jogs forward, then a woman waves at a friend and then rides a bicycle"
+    parts = v4.clauses(prompt, "auto")
+    assert [seconds for _, seconds in parts] == pytest.approx(
+        [run["repertoire"]["clip_seconds"], wave["repertoire"]["clip_seconds"], 2.0]), parts  # the bicycle: 6 s / 3
+    features = v4.generate(prompt, seconds="auto", seed=1, steps=5)
+    assert features.shape[1] == sum(segment["frames"] for segment in v4.last_plan["segments"])
+    assert [segment["frames"] / 20 for segment in v4.last_plan["segments"]] == pytest.approx([s for _, s in parts])
+    assert [s for _, s in v4.clauses(prompt, 9.0)] == pytest.approx([3.0, 3.0, 3.0])
+    with pytest.raises(ValueError, match="auto"):
+        v4.generate("a person jogs forward", seconds="long")
+
+
+def test_lengths_from_the_text_need_a_model_that_reads_sentences(moddm_native):
+    v3 = moddm_native.Generator(os.path.join(ROOT, "models", "default"))
+    with pytest.raises(ValueError, match="give the length in seconds instead"):
+        v3.generate("a person jogs forward", seconds="auto", steps=2)

@@ -1,10 +1,11 @@
 """Generate one motion file per prompt, headless:
 
   blender -b -P addon/moddm/batch.py -- --prompts prompts.txt|prompts.csv --out DIR
-          [--format bvh|fbx|glb|blend] [--seconds S] [--seed N] [--model DIR] [--steps N] [--guidance G]
+          [--format bvh|fbx|glb|blend] [--seconds S|auto] [--seed N] [--model DIR] [--steps N] [--guidance G]
           [--no-foot-contacts]
 
-prompts.txt / prompts.csv: see prompt_file.py.
+prompts.txt / prompts.csv: see prompt_file.py. A duration of "auto" (flag or column) makes each clause as long
+as the training motions near it (a model that reads sentences).
 A prompt that cannot be generated is reported and skipped; the exit code is 1 if any failed."""
 import os
 import sys
@@ -28,11 +29,13 @@ from .retarget import RigBinding  # noqa: E402
 
 
 def run_one(args, model_dir, index, name, prompt, seconds, seed):
+    from_text = str(seconds).strip() == "auto"
     try:
-        seconds, seed = float(seconds), int(seed)
+        seconds, seed = (generation.Request.seconds if from_text else float(seconds)), int(seed)
     except ValueError:
-        raise ModdmError(f"duration '{seconds}' or seed '{seed}' is not a number") from None
-    request = generation.Request(prompt, seconds, 1, args.guidance, args.steps, seed).validate()
+        raise ModdmError(f"duration '{seconds}' (a number or auto) or seed '{seed}' is not a number") from None
+    request = generation.Request(prompt, seconds, 1, args.guidance, args.steps, seed,
+                                 lengths_from_text=from_text).validate()
     features = generation.generate(request, model_dir)[0]
     bpy.ops.wm.read_factory_settings(use_empty=True)
     context = bpy.context
@@ -48,7 +51,7 @@ def main(argv):
     parser.add_argument("--prompts", required=True)
     parser.add_argument("--out", required=True)
     parser.add_argument("--format", default="bvh", choices=FORMATS)
-    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--seconds", default="4.0", help="a duration, or auto: each clause as long as the text asks")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--model", default="")
     parser.add_argument("--steps", type=int, default=None, help="default: all of the model's")

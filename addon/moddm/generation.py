@@ -76,19 +76,27 @@ def _float_or_none(value):
 
 def _limits_of(model):
     info = model.info
-    return dict(info["limits"], fps=int(info["fps"]), steps=int(info["steps"]))
+    return dict(info["limits"], fps=int(info["fps"]), steps=int(info["steps"]),
+                reads_sentences=bool(info["reads_sentences"]))
 
 
 def limits(model_dir):
     """The model's limits: gen.info['limits'] (min_seconds, max_seconds (whole timeline), window_seconds (one
     sampling window), context_seconds, min_tokens, max_tokens, frames_per_token) with fps, steps (its diffusion
-    steps T) and max_words (what the text encoder reads of one caption)."""
+    steps T), max_words (what the text encoder reads of one caption) and reads_sentences (whether it can tell
+    a clause's length from the text)."""
     return _limits_of(generator(model_dir))
 
 
 def sampling_defaults(model_dir):
     """The sampling settings the model was tuned with (guidance, truncation)."""
     return dict(generator(model_dir).info.get("sampling", {}))
+
+
+def lengths_from_text(asked, limits):
+    """Whether clauses take their lengths from the text: asked for, and the model (its limits, None while not
+    loaded) reads sentences; a setting left on from such a model does not hold for another."""
+    return bool(asked and limits is not None and limits["reads_sentences"])
 
 
 # Durations are float properties: 9.8 s is stored as 9.800000190734863.
@@ -110,6 +118,9 @@ class Request:
     seed: int = 0
     truncation: Optional[float] = None  # None: the model's tuned default
     segments: Optional[List[Tuple[str, float]]] = None  # [(caption, seconds)] instead of prompt and seconds
+    # Each clause as long as the training motions near it (a model that reads sentences; seconds="auto" of the
+    # module, where a clause outside its repertoire gets a share of 6 s); `seconds` is then not used.
+    lengths_from_text: bool = False
 
     @property
     def total_seconds(self):
@@ -132,6 +143,8 @@ class Request:
         segments = None
         if self.segments:
             segments = []
+            if self.lengths_from_text:
+                raise ModdmError("segments have their own lengths: turn off the length from the text or the segments")
             for i, (caption, seconds) in enumerate(self.segments, start=1):
                 caption = (caption or "").strip()
                 if not caption:
@@ -146,7 +159,10 @@ class Request:
             raise ModdmError("ask for at least one variation")
         if self.steps is not None and self.steps < 1:
             raise ModdmError("use at least one diffusion step (or none given: all of the model's)")
-        if limits is not None:
+        if limits is not None and self.lengths_from_text and not limits["reads_sentences"]:
+            raise ModdmError("this model does not read sentences, so it cannot tell a length from the text; give the "
+                             "length in seconds instead")
+        if limits is not None and not self.lengths_from_text:  # lengths from the text: the model checks them
             longest = float(limits["max_seconds"])
             if seconds + context_seconds > longest + _TOLERANCE:
                 what = "with the motion around it " if context_seconds > 0.0 else ""
@@ -166,7 +182,7 @@ class Request:
             raise ModdmError(f"the truncation must be in (0, 1] (got {self.truncation})")
         return Request(prompt, float(self.seconds), int(self.variations), _float_or_none(self.guidance),
                        None if self.steps is None else int(self.steps), int(self.seed),
-                       _float_or_none(self.truncation), segments)
+                       _float_or_none(self.truncation), segments, bool(self.lengths_from_text))
 
 
 def generate(request, model_dir, progress=None, before=None, after=None, plan=None):
@@ -178,7 +194,10 @@ def generate(request, model_dir, progress=None, before=None, after=None, plan=No
         model = generator(model_dir)
         context = sum(len(f) for f in (before, after) if f is not None) / float(native.require("FPS"))
         request = request.validate(_limits_of(model), context)
-        kwargs = dict(segments=request.segments) if request.segments else dict(seconds=request.seconds)
+        if request.segments:
+            kwargs = dict(segments=request.segments)
+        else:
+            kwargs = dict(seconds="auto" if request.lengths_from_text else request.seconds)
         if before is not None:
             kwargs["before"] = np.ascontiguousarray(before, dtype=np.float32)
         if after is not None:
@@ -196,13 +215,14 @@ def generate(request, model_dir, progress=None, before=None, after=None, plan=No
 
 
 def clauses(model_dir, prompt, seconds):
-    """How the model splits a prompt into (caption, seconds) segments, or None while the model is not loaded
-    or busy (the panel must not wait for either)."""
+    """How the model splits a prompt into (caption, seconds) segments, seconds a duration or "auto" (each clause
+    as long as the text asks), or None while the model is not loaded or busy (the panel must not wait for
+    either)."""
     model = _generators.get(model_dir)
     if model is None or not _generating.acquire(blocking=False):
         return None
     try:
-        return [(str(c), float(s)) for c, s in model.clauses(prompt, float(seconds))]
+        return [(str(c), float(s)) for c, s in model.clauses(prompt, seconds if seconds == "auto" else float(seconds))]
     except (RuntimeError, ValueError):
         return None
     finally:

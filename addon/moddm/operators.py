@@ -46,11 +46,14 @@ def _segments(settings):
 
 
 def _request(settings, limits=None, context_seconds=0.0, seconds=None):
+    """The panel's request; `seconds` given (the new part of an edit) is its length whatever the settings say."""
     guidance = None if settings.model_guidance else settings.guidance
+    segments = _segments(settings)
+    from_text = seconds is None and segments is None and generation.lengths_from_text(settings.lengths_from_text, limits)
     seconds = settings.seconds if seconds is None else seconds
     return generation.Request(settings.prompt, seconds, settings.variations, guidance,
-                              settings.steps or None, settings.seed, segments=_segments(settings)
-                              ).validate(limits, context_seconds)
+                              settings.steps or None, settings.seed, segments=segments,
+                              lengths_from_text=from_text).validate(limits, context_seconds)
 
 
 def _key_all(context, binding, request, motions, foot_contacts, match_scene_fps):

@@ -16,6 +16,8 @@ def _segments_on(settings):
     return settings.use_segments and len(settings.segments) > 0
 
 
+
+
 def _follow_model(model_dir):
     """Load the model in the background once the tab is shown; when it is loaded, the fields take its limits
     (on the main thread, from a timer)."""
@@ -65,9 +67,11 @@ class MODDM_PT_generate(bpy.types.Panel):
         column = layout.column(align=True)
         column.enabled = not segments
         column.prop(settings, "prompt", text="")
+        limits = generation.loaded_limits(model_dir) if model_dir is not None else None
+        from_text = not segments and generation.lengths_from_text(settings.lengths_from_text, limits)
         if not segments and model_dir is not None:
-            parts = generation.clauses(model_dir, settings.prompt, settings.seconds)
-            if parts and len(parts) > 1:  # how a chained prompt is generated, clause by clause
+            parts = generation.clauses(model_dir, settings.prompt, "auto" if from_text else settings.seconds)
+            if parts and (len(parts) > 1 or from_text):  # how a chained prompt is generated, clause by clause
                 hint = layout.column(align=True)
                 hint.scale_y = 0.7
                 for i, (caption, seconds) in enumerate(parts, start=1):
@@ -78,10 +82,13 @@ class MODDM_PT_generate(bpy.types.Panel):
             count = len(settings.segments)
             column.label(text=f"{count} segment{'s' if count != 1 else ''}, {total:.1f} s", icon='SEQ_STRIP_DUPLICATE')
         else:
-            column.prop(settings, "seconds")
-        limits = generation.loaded_limits(model_dir) if model_dir is not None else None
+            row = column.row(align=True)
+            row.enabled = not from_text
+            row.prop(settings, "seconds")
+            if limits is not None and limits["reads_sentences"]:
+                column.prop(settings, "lengths_from_text")
         total = sum(row.seconds for row in settings.segments) if segments else settings.seconds
-        if limits is not None and not (limits["min_seconds"] - 1e-4 <= total <= limits["max_seconds"] + 1e-4):
+        if limits is not None and not from_text and not (limits["min_seconds"] - 1e-4 <= total <= limits["max_seconds"] + 1e-4):
             column.label(text=f"Model: {limits['min_seconds']:g}-{limits['max_seconds']:g} s", icon='ERROR')
         column.prop(settings, "variations")
         column.prop(settings, "model_guidance")

@@ -60,6 +60,10 @@ class MODDM_PG_bone(bpy.types.PropertyGroup):
 class MODDM_PG_settings(bpy.types.PropertyGroup):
     prompt: StringProperty(name="Prompt", description="What the character does", default="a person walks forward")
     seconds: _duration()
+    lengths_from_text: BoolProperty(name="Length from the text", default=False,
+                                    description="Each clause as long as the training motions near it (a jog about "
+                                                "3 s, a wave about 7 s) instead of the duration; models that read "
+                                                "sentences")
     variations: IntProperty(name="Variations", description="Motions to generate (one action each)",
                             default=1, min=1, max=16)
     model_guidance: BoolProperty(name="Model's guidance", default=True,

@@ -95,7 +95,10 @@ int run(const std::vector<std::string>& all_args) {
   if (!has_segments && req.prompt.find_first_not_of(" \t\r\n") == std::string::npos)
     std::fprintf(stderr, "warning: the prompt is empty, so the motion is unconditional (whatever the model makes "
                          "without text); describe the motion to guide it\n");
-  req.seconds = args.get_double("seconds", req.seconds);
+  if (args.get("seconds", "") == "auto")
+    req.lengths_from_text = true;
+  else
+    req.seconds = args.get_double("seconds", req.seconds);
   req.count = args.get_int("count", 1);
   req.context_seconds = args.get_double("context", req.context_seconds);
   const std::string pieces = args.get("pieces", "off");
@@ -217,7 +220,8 @@ int run(const std::vector<std::string>& all_args) {
 }
 
 moddm::cli::RegisterCommand reg("generate",
-                                "text to motion: \"PROMPT\" --out FILE.bvh|.npy|.json [--seconds 6] [--seed 0] [--count N] "
+                                "text to motion: \"PROMPT\" --out FILE.bvh|.npy|.json [--seconds 6 | --seconds auto (each clause as long "
+                                "as the training clips near it; models that read sentences)] [--seed 0] [--count N] "
                                 "[--steps N] [--guidance s (1 = none; default: the model's)] [--truncation r] "
                                 "[--model DIR] [--threads N (cores to use; default all)]; a prompt chaining clauses (then, and then, after that, afterwards, "
                                 "before, ;) is generated clause by clause, or give [--segments \"caption: s; caption: "

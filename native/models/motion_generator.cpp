@@ -159,6 +159,18 @@ std::vector<PlannedSegment> MotionGenerator::timeline_segments(const GenerationR
     throw std::invalid_argument("the prompt has " + std::to_string(n) + " clauses but " + std::to_string(request.seconds) +
                                 " s holds only " + std::to_string(total) + " tokens; give it more time or use segments");
   for (int64_t k = 0; k < n; ++k) out.push_back({clauses[size_t(k)], 0, total / n + (k < total % n ? 1 : 0)});
+  if (request.lengths_from_text) {
+    if (!sentence_encoder_ || !repertoire_.records_seconds())
+      throw std::invalid_argument("lengths from the text need a model that reads sentences and records its training "
+                                  "clips' lengths (rebuild its repertoire with `moddm model repertoire`); give the "
+                                  "length in seconds instead");
+    for (PlannedSegment& segment : out) {
+      if (segment.prompt.find_first_not_of(" \t\r\n") == std::string::npos) continue;
+      const auto& r = clause_coverage(segment.prompt).repertoire;
+      if (r && !r->outside && r->clip_seconds > 0.0)
+        segment.tokens = std::max(config().min_tokens, tokens_for_seconds(r->clip_seconds));
+    }
+  }
   return out;
 }
 

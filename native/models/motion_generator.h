@@ -56,6 +56,11 @@ struct GenerationRequest {
   // longer than the median, score a little worse so (docs/RESULTS.md, "Long clauses in pieces"). A model without
   // recorded clip lengths (its own vocabulary, repertoire version 1) has no pieces.
   bool pieces = false;
+  // Each clause of the prompt as long as the training clips whose captions are near it (its repertoire report's
+  // clip_seconds: a jog 3 s, a wave 6.8 s), as text-to-motion models that predict a length from the text do, instead
+  // of an equal share of `seconds`; a clause outside the repertoire, or an empty prompt, keeps its share. Needs a
+  // model that reads sentences with recorded clip lengths (repertoire version 2); segments keep their own lengths.
+  bool lengths_from_text = false;
 };
 
 // Where a caption's motion lies on the timeline, in tokens.

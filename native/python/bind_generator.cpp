@@ -6,6 +6,7 @@
 
 #include <cstring>
 #include <memory>
+#include <variant>
 
 #include "models/motion_generator.h"
 #include "models/torch_runtime.h"
@@ -80,7 +81,20 @@ py::dict plan_dict(const moddm::GenerationResult& r) {
   return plan;
 }
 
-py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double seconds,
+// `seconds` as Python gives it: a duration, or "auto" for each clause's length from the text (the request's
+// default seconds stay the share of a clause the repertoire has no length for).
+void set_seconds(moddm::GenerationRequest& req, const std::variant<double, std::string>& seconds) {
+  if (const double* s = std::get_if<double>(&seconds)) {
+    req.seconds = *s;
+  } else if (std::get<std::string>(seconds) == "auto") {
+    req.lengths_from_text = true;
+  } else {
+    throw py::value_error("seconds is a duration or \"auto\" (each clause as long as the training clips near it), "
+                          "got '" + std::get<std::string>(seconds) + "'");
+  }
+}
+
+py::array_t<float> generate(PyGenerator& self, const std::string& prompt, const std::variant<double, std::string>& seconds,
                             std::optional<std::vector<std::pair<std::string, double>>> segments,
                             std::optional<FloatArray> before, std::optional<FloatArray> after, uint64_t seed,
                             int64_t count, std::optional<int64_t> steps, std::optional<double> guidance,
@@ -89,7 +103,7 @@ py::array_t<float> generate(PyGenerator& self, const std::string& prompt, double
   moddm::GenerationRequest req;
   req.prompt = prompt;
   req.pieces = pieces;
-  req.seconds = seconds;
+  set_seconds(req, seconds);
   req.count = count;
   if (segments)
     for (const auto& [text, secs] : *segments) req.segments.push_back({text, secs});
@@ -153,7 +167,8 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
            "Samples `count` motions: float32 (count, frames, 263) raw features at 20 fps of the whole timeline.\n"
            "prompt: the caption (\"\" = unconditional); clauses joined by then, and then, after that, afterwards, "
            "before or ';' become segments in that order, sharing `seconds` (the new motion's length, any length "
-           "up to info['limits']['max_seconds']). segments: [(caption, seconds), ...] instead of prompt and "
+           "up to info['limits']['max_seconds']), or each as long as the training clips near it with seconds=\"auto\" (a "
+           "model that reads sentences; a clause outside its repertoire gets a share of 6 s). segments: [(caption, seconds), ...] instead of prompt and "
            "seconds. before: (frames, 263) features the new motion continues; after: features it leads into "
            "(in-betweening); both are encoded into tokens, kept, and returned decoded around the new motion "
            "(last_plan says where). steps: sampling steps (default: all of the model's T); guidance: "
@@ -229,17 +244,18 @@ static moddm::python::RegisterBindings reg([](py::module_& m) {
       .def_property_readonly(
           "last_tokens", [](const PyGenerator& g) { return g.last_tokens ? g.last_tokens : py::none(); },
           "the codes of the last generation's whole timeline: int64 (count, tokens)")
-      .def("clauses", [](const PyGenerator& g, const std::string& prompt, double seconds) {
+      .def("clauses", [](const PyGenerator& g, const std::string& prompt, const std::variant<double, std::string>& seconds) {
         moddm::GenerationRequest req;
         req.prompt = prompt;
-        req.seconds = seconds;
+        set_seconds(req, seconds);
         py::list out;
         for (const auto& s : g.generator->plan_segments(req))
           out.append(py::make_tuple(s.prompt, double(s.tokens * g.generator->config().frames_per_token) /
                                                    double(g.generator->config().fps)));
         return out;
       }, py::arg("prompt"), py::arg("seconds") = 6.0,
-      "the segments [(caption, seconds)] a prompt is generated as: its clauses in time order sharing `seconds`")
+      "the segments [(caption, seconds)] a prompt is generated as: its clauses in time order sharing `seconds`, or "
+      "each as long as the text asks (seconds=\"auto\")")
       .def("word_mappings", [](const PyGenerator& g, const std::string& prompt) {
         return mapping_list(g.generator->encode_prompt(prompt).mappings);
       }, py::arg("prompt"), "how the model would read the words of `prompt` it does not know")

@@ -189,11 +189,49 @@ TEST_F(TrainSentenceDiffusion, ALongClauseIsSampledInPiecesNoLongerThanItsTraini
   req.pieces = true;
   EXPECT_EQ(version_1->plan_windows(req).size(), 1u);
   EXPECT_FALSE(version_1->clause_coverage("a person walks slowly").repertoire->outside);
+  req.lengths_from_text = true;
+  const std::string unrecorded = error_of([&] { version_1->plan_segments(req); });
+  EXPECT_NE(unrecorded.find("moddm model repertoire"), std::string::npos) << unrecorded;
   const fs::path exported = s.root / "exported";
   Repertoire::load(s.model.string()).save(exported.string());  // as `moddm model export` copies it
   std::ifstream exported_in(exported / Repertoire::kManifest);
   EXPECT_EQ(nlohmann::json::parse(exported_in)["format_version"], 1) << "written back without lengths it never had";
   EXPECT_FALSE(Repertoire::load(exported.string()).records_seconds());
+}
+
+// Lengths from the text: each clause lasts as long as the training clips near it (walks and jumps 2.8 s, 14
+// tokens), a clause outside the repertoire keeps its share of the request's seconds, and a model with its own
+// vocabulary, which records no clip lengths, says what to give instead.
+TEST_F(TrainSentenceDiffusion, LengthsFromTheTextAreThoseOfTheTrainingClipsNearEachClause) {
+  TinySetup s;
+  train_diffusion(sentence_options(s, 20));
+  auto generator = MotionGenerator::load(s.model.string());
+  GenerationRequest req;
+  req.prompt = "a person walks slowly, then a person jumps up and then plays the guitar";
+  req.seconds = 15.0;  // 75 tokens: 25 per clause
+  req.sampling.steps = 5;
+  const auto tokens_of = [](const std::vector<PlannedSegment>& plan) {
+    std::vector<int64_t> out;
+    for (const PlannedSegment& segment : plan) out.push_back(segment.tokens);
+    return out;
+  };
+  EXPECT_EQ(tokens_of(generator->plan_segments(req)), (std::vector<int64_t>{25, 25, 25}));
+  req.lengths_from_text = true;
+  EXPECT_EQ(tokens_of(generator->plan_segments(req)), (std::vector<int64_t>{14, 14, 25}));
+  const GenerationResult result = generator->generate(req);
+  EXPECT_EQ(result.tokens.size(1), 53);
+  EXPECT_EQ(tokens_of(result.segments), (std::vector<int64_t>{14, 14, 25}));
+  req.segments = {{"a person walks slowly", 4.0}};
+  EXPECT_EQ(tokens_of(generator->plan_segments(req)), (std::vector<int64_t>{20})) << "segments keep their lengths";
+
+  const fs::path own_vocabulary = s.tokenizer_copy("own_vocabulary");
+  auto o = s.options(5);
+  o.model_dir = own_vocabulary.string();
+  train_diffusion(o);
+  req.segments.clear();
+  const std::string refused = error_of([&] { MotionGenerator::load(own_vocabulary.string())->plan_segments(req); });
+  EXPECT_NE(refused.find("reads sentences"), std::string::npos) << refused;
+  EXPECT_NE(refused.find("in seconds instead"), std::string::npos) << refused;
 }
 
 TEST_F(TrainSentenceDiffusion, RefusesAnotherEncoderThanItsOwn) {
