@@ -10,7 +10,10 @@
    bicycle") are reported as outside; 50 validation captions of actions the corpora hold are not.
 
   /usr/bin/python3 bench/caption_actions.py --data MERGED_DIR [--model models/default OTHER ...]
-        [--variations 4] [--seed 1] [--json out.json]
+        [--variations 4] [--seed 1] [--paraphrase-seconds 5|auto] [--json out.json]
+
+--paraphrase-seconds auto generates each paraphrase at its length from the text (`seconds="auto"`: the median
+length of the training clips near it) instead of 5 s.
 
 MERGED_DIR is `moddm prepare bandai=... cmu=... DIR`. Rates come with 95 % Wilson intervals.
 """
@@ -144,9 +147,11 @@ def main(argv):
     p.add_argument("--model", nargs="+", default=[os.path.join(os.path.dirname(__file__), "..", "models", "default")])
     p.add_argument("--variations", type=int, default=4)
     p.add_argument("--paraphrase-variations", type=int, default=2)
+    p.add_argument("--paraphrase-seconds", default="5", help="a duration, or auto: each at its length from the text")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--json")
     args = p.parse_args(argv)
+    paraphrase_seconds = "auto" if args.paraphrase_seconds == "auto" else float(args.paraphrase_seconds)
     rng = np.random.default_rng(args.seed)
     cmu, by_source = validation_items(args.data)
     sample = in_repertoire_sample(by_source, 50, rng)
@@ -181,7 +186,8 @@ def main(argv):
         for family, prompts in PARAPHRASES.items():
             results = []
             for k, prompt in enumerate(prompts):
-                features = generator.generate(prompt, seconds=5.0, seed=args.seed + k, count=args.paraphrase_variations)
+                features = generator.generate(prompt, seconds=paraphrase_seconds, seed=args.seed + k,
+                                              count=args.paraphrase_variations)
                 results += [passes(family, generator.joints(f)) for f in features]
                 out["rewrites"] += [f"{m['word']} -> {m['mapped_to'] or '<unk>'}" for m in generator.last_word_mappings]
             out["paraphrases"][family] = rate(results)
