@@ -8,18 +8,16 @@
 namespace moddm {
 namespace {
 
-torch::nn::Linear two_weights(float w, float b) {
-  torch::nn::Linear layer(torch::nn::LinearOptions(1, 1));
-  const torch::NoGradGuard no_grad;
-  layer->weight.fill_(w);
-  layer->bias.fill_(b);
-  return layer;
-}
-
 void set_weights(torch::nn::Linear& layer, float w, float b) {
   const torch::NoGradGuard no_grad;
   layer->weight.fill_(w);
   layer->bias.fill_(b);
+}
+
+torch::nn::Linear two_weights(float w, float b) {
+  torch::nn::Linear layer(torch::nn::LinearOptions(1, 1));
+  set_weights(layer, w, b);
+  return layer;
 }
 
 TEST(ParameterAverage, FollowsTheRampedDecayAndLendsItsAveragesOnlyWhileInUse) {
