@@ -160,10 +160,14 @@ std::vector<PlannedSegment> MotionGenerator::timeline_segments(const GenerationR
                                 " s holds only " + std::to_string(total) + " tokens; give it more time or use segments");
   for (int64_t k = 0; k < n; ++k) out.push_back({clauses[size_t(k)], 0, total / n + (k < total % n ? 1 : 0)});
   if (request.lengths_from_text) {
-    if (!sentence_encoder_ || !repertoire_.records_seconds())
-      throw std::invalid_argument("lengths from the text need a model that reads sentences and records its training "
-                                  "clips' lengths (rebuild its repertoire with `moddm model repertoire`); give the "
-                                  "length in seconds instead");
+    if (!sentence_encoder_)
+      throw std::invalid_argument("lengths from the text need a model that reads sentences (this one has its own "
+                                  "vocabulary and knows no lengths of its training clips); give the length in seconds "
+                                  "instead");
+    if (!repertoire_.records_seconds())
+      throw std::invalid_argument("this model's repertoire records no lengths of its training clips (format 1), so it "
+                                  "cannot tell a length from the text: rebuild it with `moddm model repertoire --model "
+                                  "DIR --data DATA`, or give the length in seconds instead");
     for (PlannedSegment& segment : out) {
       if (segment.prompt.find_first_not_of(" \t\r\n") == std::string::npos) continue;
       const auto& r = clause_coverage(segment.prompt).repertoire;
