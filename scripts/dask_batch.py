@@ -2,7 +2,7 @@
 """Batch text-to-motion over a Dask cluster: one motion file per prompt in one folder, with a manifest.
 
   python3 scripts/dask_batch.py --prompts prompts.txt|prompts.csv --out DIR
-          [--scheduler tcp://HOST:PORT | --workers N [--threads T]] [--format bvh|npy] [--seconds S] [--seed N]
+          [--scheduler tcp://HOST:PORT | --workers N [--threads T]] [--format bvh|npy] [--seconds S|auto] [--seed N]
           [--steps N] [--guidance G] [--model DIR] [--chunk K] [--retries R] [--timeout S]
 
 Prompt files as for the add-on's batch.py (addon/moddm/prompt_file.py). Each worker loads the model once (a worker
@@ -88,11 +88,21 @@ def plan(jobs, fmt, prompt_file):
         row = dict(index=index, line=line, prompt=prompt, seconds=seconds, seed=seed,
                    file=f"{prompt_file.file_name(index, name, prompt)}.{fmt}", status="", worker="", error="")
         try:  # an empty prompt is generated unconditionally, as in batch.py
-            row["seconds"], row["seed"] = f"{float(seconds):g}", int(seed)
+            row["seconds"], row["seed"] = _duration_text(seconds), int(seed)
         except ValueError:
             row.update(status="failed", error=f"duration '{seconds}' or seed '{seed}' is not a number")
         rows.append(row)
     return rows
+
+
+def _duration_text(seconds):
+    """A row's duration as the manifest keeps it: "%g" seconds, or auto (each clause's length from the text, a model
+    that reads sentences)."""
+    return "auto" if str(seconds).strip() == "auto" else f"{float(seconds):g}"
+
+
+def _duration_value(text):
+    return text if text == "auto" else float(text)
 
 
 def resume(rows, out):
@@ -173,7 +183,7 @@ def run(client, rows, args, native):
     todo = [r for r in rows if not r["status"]]
     by_index = {r["index"]: r for r in todo}
     chunks = [todo[i:i + args.chunk] for i in range(0, len(todo), args.chunk)]
-    futures = {client.submit(generate_chunk, [(r["index"], r["prompt"], float(r["seconds"]), r["seed"]) for r in chunk],
+    futures = {client.submit(generate_chunk, [(r["index"], r["prompt"], _duration_value(r["seconds"]), r["seed"]) for r in chunk],
                              args.model, args.steps, args.guidance, retries=args.retries, pure=False): chunk
                for chunk in chunks}
     pending, done, started = set(futures), 0, time.perf_counter()
@@ -229,7 +239,8 @@ def main(argv):
     # More LibTorch threads than free cores make every worker spin-wait: one a worker, one worker a core.
     parser.add_argument("--threads", type=int, default=1, help="LibTorch threads of each local worker (default 1)")
     parser.add_argument("--format", default="bvh", choices=["bvh", "npy"])
-    parser.add_argument("--seconds", type=float, default=4.0)
+    parser.add_argument("--seconds", default="4", help="a duration, or auto: each clause as long as the text asks "
+                        "(a model that reads sentences)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=None, help="default: all of the model's")
     parser.add_argument("--guidance", type=float, default=None, help="default: the model's tuned scale")

@@ -201,6 +201,25 @@ def test_lost_scheduler_stops_the_batch_and_keeps_what_was_written(cluster, tmp_
     assert sorted(os.listdir(out)) == sorted(["manifest.csv"] + [r["file"] for r in written])
 
 
+def test_lengths_from_the_text(moddm_native, tmp_path):
+    """--seconds auto with a model that reads sentences: each prompt as long as the training motions near it (the
+    manifest keeps 'auto', and a resume finds the files by it)."""
+    v4 = os.path.join(ROOT, "models", "v4")
+    prompts = tmp_path / "prompts.csv"
+    prompts.write_text("prompt,seconds,seed\na person jogs forward,,1\na woman waves at a friend,,2\n")
+    out = str(tmp_path / "out")
+    args = ["--prompts", str(prompts), "--out", out, "--model", v4, "--seconds", "auto", "--steps", "5"]
+    result = batch(*args)
+    assert result.returncode == 0, result.stdout + result.stderr
+    rows = manifest(out)
+    assert [r["seconds"] for r in rows] == ["auto", "auto"], rows
+    generator = moddm_native.Generator(v4)
+    for row in rows:
+        [(_, seconds)] = generator.clauses(row["prompt"], "auto")
+        assert f"Frames: {round(seconds * 20)}\n" in open(os.path.join(out, row["file"])).read(), (row, seconds)
+    assert "2 from before" in batch(*args).stdout
+
+
 def test_bad_input_fails_fast_with_a_message(tmp_path):
     prompts = prompt_csv(tmp_path / "prompts.csv", 2)
     out = str(tmp_path / "out")
