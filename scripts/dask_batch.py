@@ -87,22 +87,13 @@ def plan(jobs, fmt, prompt_file):
     for index, (line, name, prompt, seconds, seed) in enumerate(jobs, start=1):
         row = dict(index=index, line=line, prompt=prompt, seconds=seconds, seed=seed,
                    file=f"{prompt_file.file_name(index, name, prompt)}.{fmt}", status="", worker="", error="")
-        try:  # an empty prompt is generated unconditionally, as in batch.py
-            row["seconds"], row["seed"] = _duration_text(seconds), int(seed)
+        try:  # an empty prompt is generated unconditionally, as in batch.py; the manifest keeps "%g" seconds or auto
+            row["seconds"] = "auto" if prompt_file.lengths_from_text(seconds) else f"{float(seconds):g}"
+            row["seed"] = int(seed)
         except ValueError:
             row.update(status="failed", error=f"duration '{seconds}' or seed '{seed}' is not a number")
         rows.append(row)
     return rows
-
-
-def _duration_text(seconds):
-    """A row's duration as the manifest keeps it: "%g" seconds, or auto (each clause's length from the text, a model
-    that reads sentences)."""
-    return "auto" if str(seconds).strip() == "auto" else f"{float(seconds):g}"
-
-
-def _duration_value(text):
-    return text if text == "auto" else float(text)
 
 
 def resume(rows, out):
@@ -183,7 +174,7 @@ def run(client, rows, args, native):
     todo = [r for r in rows if not r["status"]]
     by_index = {r["index"]: r for r in todo}
     chunks = [todo[i:i + args.chunk] for i in range(0, len(todo), args.chunk)]
-    futures = {client.submit(generate_chunk, [(r["index"], r["prompt"], _duration_value(r["seconds"]), r["seed"]) for r in chunk],
+    futures = {client.submit(generate_chunk, [(r["index"], r["prompt"], (r["seconds"] if r["seconds"] == "auto" else float(r["seconds"])), r["seed"]) for r in chunk],
                              args.model, args.steps, args.guidance, retries=args.retries, pure=False): chunk
                for chunk in chunks}
     pending, done, started = set(futures), 0, time.perf_counter()

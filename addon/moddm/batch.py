@@ -24,12 +24,12 @@ from . import generation  # noqa: E402
 from .armature import create_reference_armature  # noqa: E402
 from .export import FORMATS, export  # noqa: E402
 from .native import ModdmError, Skeleton  # noqa: E402
-from .prompt_file import file_name, read_prompts  # noqa: E402
+from .prompt_file import file_name, lengths_from_text, read_prompts  # noqa: E402
 from .retarget import RigBinding  # noqa: E402
 
 
 def run_one(args, model_dir, index, name, prompt, seconds, seed):
-    from_text = str(seconds).strip() == "auto"
+    from_text = lengths_from_text(seconds)
     try:
         seconds, seed = (generation.Request.seconds if from_text else float(seconds)), int(seed)
     except ValueError:

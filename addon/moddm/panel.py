@@ -16,8 +16,6 @@ def _segments_on(settings):
     return settings.use_segments and len(settings.segments) > 0
 
 
-
-
 def _follow_model(model_dir):
     """Load the model in the background once the tab is shown; when it is loaded, the fields take its limits
     (on the main thread, from a timer)."""
@@ -88,7 +86,8 @@ class MODDM_PT_generate(bpy.types.Panel):
             if limits is not None and limits["reads_sentences"]:
                 column.prop(settings, "lengths_from_text")
         total = sum(row.seconds for row in settings.segments) if segments else settings.seconds
-        if limits is not None and not from_text and not (limits["min_seconds"] - 1e-4 <= total <= limits["max_seconds"] + 1e-4):
+        in_range = limits is not None and limits["min_seconds"] - 1e-4 <= total <= limits["max_seconds"] + 1e-4
+        if limits is not None and not from_text and not in_range:
             column.label(text=f"Model: {limits['min_seconds']:g}-{limits['max_seconds']:g} s", icon='ERROR')
         column.prop(settings, "variations")
         column.prop(settings, "model_guidance")

@@ -1,7 +1,8 @@
 """Prompt files of the batch jobs (batch.py in Blender, scripts/dask_batch.py over Dask); no Blender here.
 
 prompts.txt: one prompt per line (blank lines and lines starting with # are ignored).
-prompts.csv: columns prompt[,seconds[,seed[,name]]], an optional header row naming them."""
+prompts.csv: columns prompt[,seconds[,seed[,name]]], an optional header row naming them. A duration of "auto" takes
+each clause's length from the text (a model that reads sentences)."""
 import csv
 import os
 import re
@@ -30,6 +31,11 @@ def read_prompts(path, seconds, seed):
         cells = [c.strip() for c in row] + [""] * 4
         jobs.append((line, cells[3], cells[0], cells[1] or seconds, cells[2] or seed))
     return jobs
+
+
+def lengths_from_text(seconds):
+    """Whether a job's duration (a cell or the --seconds flag, as read) asks for the lengths from the text."""
+    return str(seconds).strip() == "auto"
 
 
 def file_name(index, name, prompt):

@@ -521,12 +521,15 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
         format_figure(v.vb, 5) + ", -log p(x0) " + format_figure(v.aux, 5) + "); best at step " +
         std::to_string(state.best_step));
   };
-  auto run_validation = [&](int64_t step) {
-    if (val_segments.empty()) return;
+  // What is validated and saved: the weights' average when the run keeps one, else the trained weights.
+  const auto with_kept_weights = [&](const std::function<void()>& use) {
     if (average)
-      average->with_averages(*model, [&] { validate_and_keep(step); });
+      average->with_averages(*model, use);
     else
-      validate_and_keep(step);
+      use();
+  };
+  auto run_validation = [&](int64_t step) {
+    if (!val_segments.empty()) with_kept_weights([&] { validate_and_keep(step); });
   };
 
   model->train();
@@ -607,13 +610,8 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   };
   hooks.save_checkpoint = [&] { checkpoint.save(*model, optimizer, trainer.state(), write_extra); };
   result.interrupted = trainer.run(hooks);
-  if (val_segments.empty() && !result.interrupted && ranks.is_main()) {
-    const auto save = [&] { save_diffusion(o.model_dir, model, vocabulary, summary(state.step)); };
-    if (average)
-      average->with_averages(*model, save);
-    else
-      save();
-  }
+  if (val_segments.empty() && !result.interrupted && ranks.is_main())
+    with_kept_weights([&] { save_diffusion(o.model_dir, model, vocabulary, summary(state.step)); });
   result.step = state.step;
   result.seconds = state.seconds;
   result.best_step = state.best_step;
