@@ -27,7 +27,7 @@ moddm::CaptionWordCounts counts_from_data(const std::string& data_dir) {
 // with float16 weights: what `models/default` ships.
 int export_model(const std::vector<std::string>& argv) {
   moddm::cli::Args args(argv, {"half"});
-  args.allow_only({"model", "out", "half", "guidance", "truncation", "word-counts-from"});
+  args.allow_only({"model", "out", "half", "guidance", "truncation", "word-counts-from", "blend-with", "blend"});
   const std::string src = args.require("model"), dst = args.require("out");
   if (fs::exists(dst) && fs::weakly_canonical(src) == fs::weakly_canonical(dst))
     throw std::invalid_argument("--out must differ from --model");
@@ -40,6 +40,18 @@ int export_model(const std::vector<std::string>& argv) {
   diffusion->set_sampling_defaults(args.get_double("guidance", diffusion->config().default_guidance),
                                    args.get_double("truncation", diffusion->config().default_truncation));
   nlohmann::json training = manifest.value("training", nlohmann::json::object());
+  if (args.has("blend-with") != args.has("blend"))
+    throw std::invalid_argument("--blend-with DIR and --blend W go together: W of DIR's weights, 1 - W of --model's");
+  if (args.has("blend-with")) {
+    const std::string with = args.get("blend-with", "");
+    const double weight = args.get_double("blend", 0.0);
+    moddm::Vocabulary other_vocabulary;
+    nlohmann::json other_manifest;
+    auto other = moddm::load_diffusion(with, other_vocabulary, other_manifest);
+    moddm::blend_weights(diffusion, vocabulary, other, other_vocabulary, weight);
+    training["blend"] = {{"with", with}, {"weight", weight},
+                         {"with_training", other_manifest.value("training", nlohmann::json::object())}};
+  }
   if (args.has("word-counts-from")) {
     moddm::CaptionWordCounts counts = counts_from_data(args.get("word-counts-from", ""));
     // Only the vocabulary's words: those the model can read.
@@ -72,7 +84,9 @@ const moddm::cli::RegisterCommand reg("model export",
                                       "copy a trained model (both stages) without training files: --model SRC "
                                       "--out DST [--half] [--guidance s] [--truncation r] (the model's sampling defaults) "
                                       "[--word-counts-from DATA] (store each word's training-caption count from "
-                                      "DATA's train split, for the coverage report)",
+                                      "DATA's train split, for the coverage report) [--blend-with DIR --blend W] "
+                                      "(the diffusion's weights interpolated, W of DIR's: a fine-tune blended with "
+                                      "the model it began from)",
                                       export_model);
 
 }  // namespace

@@ -145,6 +145,27 @@ MotionDiffusion load_diffusion(const std::string& dir, Vocabulary& vocabulary, n
   return model;
 }
 
+void blend_weights(MotionDiffusion& model, const Vocabulary& vocabulary, const MotionDiffusion& other,
+                   const Vocabulary& other_vocabulary, double weight) {
+  if (!(weight >= 0.0 && weight <= 1.0))
+    throw std::invalid_argument("the blend weight must lie between 0 and 1 (the share of the other model's weights)");
+  auto architecture = [](const DiffusionConfig& config) {
+    nlohmann::json j = config.to_json();
+    j.erase("sampling");
+    return j;
+  };
+  if (architecture(model->config()) != architecture(other->config()))
+    throw std::invalid_argument("the models differ in configuration (" + architecture(model->config()).dump() +
+                                " against " + architecture(other->config()).dump() +
+                                "): only two trainings of one architecture blend, e.g. a fine-tune and its start");
+  if (vocabulary.to_json() != other_vocabulary.to_json())
+    throw std::invalid_argument("the models read different vocabularies: only two trainings of one model blend");
+  const model_file::TensorMap theirs = model_file::module_tensors(*other);
+  torch::NoGradGuard no_grad;
+  for (auto& [name, mine] : model_file::module_tensors(*model))
+    if (mine.is_floating_point()) mine.lerp_(theirs.at(name).to(mine.scalar_type()), weight);
+}
+
 void MotionDiffusionImpl::set_sampling_defaults(double guidance, double truncation) {
   DiffusionConfig changed = config_;
   changed.default_guidance = guidance;

@@ -79,4 +79,11 @@ void save_diffusion(const std::string& dir, MotionDiffusion& model, const Vocabu
 // Reads and validates diffusion.json + diffusion.pt of dir; the vocabulary and manifest go to the out params.
 MotionDiffusion load_diffusion(const std::string& dir, Vocabulary& vocabulary, nlohmann::json& manifest);
 
+// Interpolates the weights in place, (1 - weight) * model + weight * other: two trainings of one architecture that
+// share their start (a fine-tune and the model it began from) blend into one that keeps some of what each does
+// best (Wortsman et al. 2022, WiSE-FT). Throws std::invalid_argument unless 0 <= weight <= 1 and both have the
+// same configuration (sampling defaults aside) and vocabulary.
+void blend_weights(MotionDiffusion& model, const Vocabulary& vocabulary, const MotionDiffusion& other,
+                   const Vocabulary& other_vocabulary, double weight);
+
 }  // namespace moddm

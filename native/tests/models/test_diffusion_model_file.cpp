@@ -239,3 +239,37 @@ TEST(ModelFile, DiffusionNetworkSizeIsKnownBeforeBuildingAndBounded) {
   EXPECT_NE(error.find((dir / kDiffusionManifest).string()), std::string::npos) << error;
   fs::remove_all(dir);
 }
+
+TEST(ModelFile, BlendingInterpolatesTwoTrainingsOfOneModelAndRefusesOthers) {
+  const Vocabulary vocabulary = Vocabulary::build({"walk"});
+  torch::manual_seed(5);
+  MotionDiffusion start(tiny_config());
+  torch::manual_seed(6);
+  MotionDiffusion tuned(tiny_config());
+  tuned->set_sampling_defaults(2.0, 1.0);  // sampling defaults are not architecture: they may differ
+  const model_file::TensorMap before = model_file::module_tensors(*start), theirs = model_file::module_tensors(*tuned);
+  std::map<std::string, torch::Tensor> expected;
+  for (const auto& [name, t] : before) expected[name] = 0.75 * t + 0.25 * theirs.at(name);
+  blend_weights(start, vocabulary, tuned, vocabulary, 0.25);
+  for (const auto& [name, t] : model_file::module_tensors(*start))
+    EXPECT_TRUE(torch::allclose(t, expected.at(name), 1e-6, 1e-7)) << name;
+
+  auto refusal = [&](const MotionDiffusion& other, const Vocabulary& other_vocabulary, double weight) {
+    try {
+      blend_weights(start, vocabulary, other, other_vocabulary, weight);
+    } catch (const std::invalid_argument& e) {
+      return std::string(e.what());
+    }
+    return std::string();
+  };
+  EXPECT_NE(refusal(tuned, vocabulary, 1.5).find("between 0 and 1"), std::string::npos);
+  EXPECT_NE(refusal(tuned, vocabulary, std::numeric_limits<double>::quiet_NaN()).find("between 0 and 1"),
+            std::string::npos);
+  DiffusionConfig deeper = tiny_config();
+  deeper.denoiser.layers = 2;
+  EXPECT_NE(refusal(MotionDiffusion(deeper), vocabulary, 0.5).find("differ in configuration"), std::string::npos);
+  EXPECT_NE(refusal(tuned, Vocabulary::build({"run"}), 0.5).find("different vocabularies"), std::string::npos);
+  // A refused blend leaves the weights as they were.
+  for (const auto& [name, t] : model_file::module_tensors(*start))
+    EXPECT_TRUE(torch::allclose(t, expected.at(name), 1e-6, 1e-7)) << name;
+}
