@@ -5,7 +5,8 @@ interval and action accuracy counts 64 motions: between seeds 0, 1 and 2, v3's F
 split ranged from 0.087 to 0.114 and its action accuracy from 0.938 to 0.969. This runs `moddm eval --rows moddm
 --seed S` for every model and seed (paired: the same captions and generation seeds for every model) and prints
 each figure's mean over the draws with a 95 % Student-t interval, the draws themselves, and each model's mean
-difference from the first model with its paired interval.
+difference from the first model with its paired interval; then, for the actions some model gets wrong, each
+model's hits over all the draws (where action accuracy is lost).
 
   /usr/bin/python3 bench/eval_draws.py --data DIR --evaluator EVAL_DIR --model models/default models/v4 \
       [--draws 3] [--split test] [--texts 64] [--repeats 20] [--out-dir DIR] [--moddm build/native/cli/moddm]
@@ -73,10 +74,16 @@ def main():
         sys.exit("--draws must be at least 1")
     if args.out_dir:
         os.makedirs(args.out_dir, exist_ok=True)
-    values = {}
+    values, hits = {}, {}
     for model in args.model:
         rows = [next(r for r in draw(args, model, seed)["rows"] if r["key"] == "moddm") for seed in range(args.draws)]
         values[model] = {name: [get(r) for r in rows] for name, get in FIGURES}
+        hits[model] = {}
+        for r in rows:
+            for action, h in r.get("action_hits", {}).items():
+                total = hits[model].setdefault(action, [0, 0])
+                total[0] += h["hits"]
+                total[1] += h["count"]
     base = args.model[0]
     print(f"{args.draws} draws (seeds 0..{args.draws - 1}), {args.texts} {args.split} captions each; mean ± 95 % interval")
     for model in args.model:
@@ -88,6 +95,14 @@ def main():
                 d_mean, d_ci = interval([a - b for a, b in zip(values[model][name], values[base][name])])
                 line += f"   minus {os.path.basename(os.path.normpath(base))}: {d_mean:+.3f} ± {d_ci:.3f}"
             print(line)
+    missed = sorted({a for model in args.model for a, (hit, count) in hits[model].items() if hit < count})
+    if missed:
+        names = [os.path.basename(os.path.normpath(m)) for m in args.model]
+        print("\naction hits over the draws, actions some model gets wrong:")
+        print(f"  {'action':<22}" + "".join(f"{n:>14}" for n in names))
+        for action in missed:
+            cells = ["{}/{}".format(*hits[m].get(action, [0, 0])) for m in args.model]
+            print(f"  {action:<22}" + "".join(f"{c:>14}" for c in cells))
 
 
 if __name__ == "__main__":
