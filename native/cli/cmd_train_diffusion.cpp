@@ -14,7 +14,7 @@ int run(const std::vector<std::string>& argv) {
   args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "stop-after", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder", "caption-balance", "keep", "weight-average"})));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder", "caption-balance", "action-balance", "keep", "weight-average"})));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -49,6 +49,10 @@ int run(const std::vector<std::string>& argv) {
   if (!(o.caption_balance >= 0.0 && o.caption_balance <= 2.0))
     throw std::invalid_argument("--caption-balance must be an exponent in [0, 2] (0: off, 0.5: a common choice), got " +
                                 std::to_string(o.caption_balance));
+  o.action_balance = args.get_double("action-balance", o.action_balance);
+  if (!(o.action_balance >= 0.0 && o.action_balance <= 2.0))
+    throw std::invalid_argument("--action-balance must be an exponent in [0, 2] (0: off, 0.5: a common choice), got " +
+                                std::to_string(o.action_balance));
   o.weight_average = args.get_double("weight-average", o.weight_average);
   if (!(o.weight_average == 0.0 || (o.weight_average > 0.0 && o.weight_average < 1.0)))
     throw std::invalid_argument("--weight-average is a decay in (0, 1), e.g. 0.999, or 0 for none; got " +
@@ -103,8 +107,9 @@ moddm::cli::RegisterCommand reg("train diffusion",
                                 "--master HOST:PORT (data-parallel, docs/DISTRIBUTED.md)] [--word-dropout P (share of caption words read as <unk>; "
                                 "0 by default, 0.05-0.1 for a new model)] [--text-encoder DIR (read captions through that frozen sentence encoder, "
                                 "e.g. models/text_encoder, instead of learning a vocabulary)] [--caption-balance E (draw a caption the less often "
-                                "the more training captions mean nearly the same, 1/n^E; 0.5 evens out rare kinds of motion)] [--keep best|last "
-                                "(the model written: at the lowest validation loss, or at the last validation)] [--weight-average D (validate and "
+                                "the more training captions mean nearly the same, 1/n^E; 0.5 evens out rare kinds of motion)] "
+                                "[--action-balance E (draw the captions of clips whose labels.tsv action is rarer than the "
+                                "median one (median/n)^E times as often)] [--keep best|last (the model written: at the lowest validation loss, or at the last validation)] [--weight-average D (validate and "
                                 "save a moving average of the weights, decay D, e.g. 0.999)] ...",
                                 run);
 

@@ -536,10 +536,30 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   std::uniform_int_distribution<size_t> pick(0, train_segments.size() - 1);
   // With source weights or caption balance a caption is drawn by its weight instead; the plain draw keeps older
   // runs' stream.
-  const bool weighted_draw = !source_weights.empty() || o.caption_balance > 0;
+  const bool weighted_draw = !source_weights.empty() || o.caption_balance > 0 || o.action_balance > 0;
   std::discrete_distribution<size_t> pick_weighted;
   if (weighted_draw) {
     std::vector<double> weights = caption_rarity_weights(train_segments, caption_table, o.caption_balance);
+    if (o.action_balance > 0) {
+      const auto labels = read_clip_labels(o.data_dir);
+      std::vector<std::string> actions;
+      for (const TokenSegment& segment : train_segments) {
+        const ClipLabels* l = find_clip_labels(labels, train_set.clip(segment.clip).id);
+        actions.push_back(l ? l->action : std::string());
+      }
+      if (std::all_of(actions.begin(), actions.end(), [](const std::string& a) { return a.empty(); }))
+        throw std::invalid_argument("--action-balance needs action labels: no training clip of " + o.data_dir +
+                                    " has one in labels.tsv's content column");
+      const std::vector<double> boost = rare_label_weights(actions, o.action_balance);
+      std::map<std::string, double> raised;  // action -> its boost, for the log
+      for (size_t i = 0; i < weights.size(); ++i) {
+        weights[i] *= boost[i];
+        if (boost[i] > 1) raised[actions[i]] = boost[i];
+      }
+      std::string line = "actions balanced (exponent " + format_figure(o.action_balance, 3) + "), drawn more often:";
+      for (const auto& [action, b] : raised) line += " " + action + " " + format_figure(b, 3) + "x";
+      log(raised.empty() ? "actions balanced: every action is as common as the median one" : line);
+    }
     if (!source_weights.empty()) {
       std::vector<std::string> segment_sources;
       for (const TokenSegment& segment : train_segments) segment_sources.push_back(train_set.clip(segment.clip).source);

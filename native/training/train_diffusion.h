@@ -126,6 +126,9 @@ struct TrainDiffusionOptions {
   // evens out a set whose kinds of motion have very different numbers of captions, without repeating a rare one
   // as often as a common one).
   double caption_balance = 0.0;
+  // Draw the captions of clips with a rarely labelled action (labels.tsv's content column) more often, by
+  // rare_label_weights with this exponent, inside each source's weight; clips without a label keep theirs. 0: off.
+  double action_balance = 0.0;
   // Write the model at every validation instead of only when the validation loss improves: for a run whose
   // validation captions are not drawn as its training captions are (caption_balance), so that their loss does not
   // say which step is best.

@@ -88,6 +88,25 @@ std::vector<double> source_item_weights(const std::vector<std::string>& item_sou
   return weights;
 }
 
+std::vector<double> rare_label_weights(const std::vector<std::string>& item_labels, double exponent) {
+  if (!(exponent >= 0 && std::isfinite(exponent)))
+    throw std::invalid_argument("the rare-label exponent must be finite and >= 0, got " + std::to_string(exponent));
+  std::map<std::string, int64_t> count;
+  for (const std::string& label : item_labels)
+    if (!label.empty()) ++count[label];
+  std::vector<double> weights(item_labels.size(), 1.0);
+  if (count.empty() || exponent == 0) return weights;
+  std::vector<int64_t> shared;  // per labelled item: how many items share its label
+  for (const std::string& label : item_labels)
+    if (!label.empty()) shared.push_back(count[label]);
+  std::nth_element(shared.begin(), shared.begin() + ptrdiff_t(shared.size() / 2), shared.end());
+  const double median = double(shared[shared.size() / 2]);
+  for (size_t i = 0; i < item_labels.size(); ++i)
+    if (!item_labels[i].empty())
+      weights[i] = std::pow(std::max(1.0, median / double(count[item_labels[i]])), exponent);
+  return weights;
+}
+
 void WindowSampler::add_clip(Pool& pool, size_t clip, int64_t length) {
   pool.frames += length;
   pool.clips.push_back(clip);

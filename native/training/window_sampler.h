@@ -28,6 +28,12 @@ std::map<std::string, double> resolve_source_weights(const MotionDataset& datase
 std::vector<double> source_item_weights(const std::vector<std::string>& item_sources,
                                         const std::map<std::string, double>& resolved,
                                         const std::vector<double>& item_weights = {});
+// Draw weights that raise items of rare labels (e.g. labels.tsv's actions) towards the common ones without
+// lowering any: an item whose label n items share weighs max(1, m / n)^exponent, m the median of n over the
+// labelled items; unlabelled items (an empty label) weigh 1. Lowering the common labels instead, as a plain 1/n^E
+// does, takes draws from a large class that needs them (its captions vary while their meaning does not).
+// Throws std::invalid_argument for a negative or non-finite exponent.
+std::vector<double> rare_label_weights(const std::vector<std::string>& item_labels, double exponent);
 
 // Random fixed-length windows over a dataset: a window start is drawn uniformly over every valid start of
 // every clip at least `window` rows long, so long clips are sampled in proportion to their length.

@@ -4,11 +4,13 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <unistd.h>
 
+#include "../motion/input_files.h"
 #include "motion/npy.h"
 #include "models/vqvae.h"
 #include "training/window_sampler.h"
@@ -17,6 +19,7 @@
 
 namespace fs = std::filesystem;
 using namespace moddm;
+using moddm::testing::error_of;
 
 namespace {
 
@@ -173,6 +176,22 @@ TEST(SourceWeights, ItemWeightsShareTheirSourcesWeight) {
   EXPECT_THROW(source_item_weights({"a", "b"}, {{"a", 0.5}, {"b", 0.5}}, {1.0}), std::invalid_argument);
 }
 
+// Rare labels are raised towards the median label; common ones and unlabelled items keep weight 1.
+TEST(SourceWeights, RareLabelWeightsRaiseRareLabelsOnly) {
+  const std::vector<std::string> labels = {"run", "run", "run", "run", "walk", "walk", "walk", "walk", "bow", "", ""};
+  const std::vector<double> w = rare_label_weights(labels, 0.5);
+  ASSERT_EQ(w.size(), labels.size());
+  for (size_t i = 0; i < 8; ++i) EXPECT_DOUBLE_EQ(w[i], 1.0) << labels[i];
+  EXPECT_DOUBLE_EQ(w[8], std::sqrt(4.0)) << "one bow against a median label of 4 items";
+  EXPECT_DOUBLE_EQ(w[9], 1.0);
+  EXPECT_DOUBLE_EQ(w[10], 1.0);
+  EXPECT_DOUBLE_EQ(rare_label_weights(labels, 1.0)[8], 4.0);
+  EXPECT_EQ(rare_label_weights(labels, 0.0), std::vector<double>(labels.size(), 1.0));
+  EXPECT_EQ(rare_label_weights({"", ""}, 1.0), std::vector<double>(2, 1.0));
+  EXPECT_THROW(rare_label_weights(labels, -1.0), std::invalid_argument);
+  EXPECT_THROW(rare_label_weights(labels, std::nan("")), std::invalid_argument);
+}
+
 TEST(SourceWeights, SetNormalisationReplacesMeanAndStd) {
   const fs::path dir = make_two_source_dataset("norm");
   MotionDataset ds = MotionDataset::load(dir.string(), "train", no_captions());
@@ -203,11 +222,7 @@ TrainVqOptions tiny_vq(const fs::path& data, const fs::path& model) {
   return base;
 }
 
-}  // namespace
-
-TEST(SourceWeights, TrainDiffusionDrawsCaptionsBySourceAndRefusesUnknownNames) {
-  const fs::path data = make_two_source_dataset("diffusion");
-  train_vq(tiny_vq(data, data / "model"));
+TrainDiffusionOptions tiny_diffusion(const fs::path& data) {
   TrainDiffusionOptions o;
   o.data_dir = data.string();
   o.model_dir = (data / "model").string();
@@ -222,6 +237,15 @@ TEST(SourceWeights, TrainDiffusionDrawsCaptionsBySourceAndRefusesUnknownNames) {
   o.config.text.width = 32;
   o.config.text.layers = 1;
   o.config.text.heads = 2;
+  return o;
+}
+
+}  // namespace
+
+TEST(SourceWeights, TrainDiffusionDrawsCaptionsBySourceAndRefusesUnknownNames) {
+  const fs::path data = make_two_source_dataset("diffusion");
+  train_vq(tiny_vq(data, data / "model"));
+  TrainDiffusionOptions o = tiny_diffusion(data);
   o.source_weights = parse_source_weights("big=0.5,cmu=0.5");
   EXPECT_THROW(train_diffusion(o), std::invalid_argument);
   EXPECT_FALSE(fs::exists(data / "model" / "tokens_train.json")) << "refused before tokenizing";
@@ -232,6 +256,29 @@ TEST(SourceWeights, TrainDiffusionDrawsCaptionsBySourceAndRefusesUnknownNames) {
   EXPECT_TRUE(std::any_of(lines.begin(), lines.end(), [](const std::string& l) {
     return l.find("source weights of the training captions: big 0.3 small 0.7") != std::string::npos;
   }));
+  fs::remove_all(data);
+}
+
+// Action balance reads labels.tsv's content column: a set without actions is refused with what to do, and with
+// them only the action rarer than the median one is raised.
+TEST(SourceWeights, ActionBalanceRaisesTheRareActionAndNeedsLabels) {
+  const fs::path data = make_two_source_dataset("actions");
+  train_vq(tiny_vq(data, data / "model"));
+  TrainDiffusionOptions o = tiny_diffusion(data);
+  o.action_balance = 0.5;
+  EXPECT_NE(error_of([&] { train_diffusion(o); }).find("--action-balance needs action labels"), std::string::npos);
+  {
+    std::ofstream labels(data / "labels.tsv");
+    labels << "id\tsource\tcontent\tstyle\tfirst_frame\tlast_frame\tdataset\n";
+    for (const char* id : {"b0", "b1", "b2", "b3", "b4"}) labels << id << "\tm\twalk\tnormal\t0\t10\tbig\n";
+    labels << "01_01\tm\thop\t\t0\t10\tsmall\n";  // M01_01 falls back to this row
+  }
+  std::vector<std::string> lines;
+  o.log = [&lines](const std::string& line) { lines.push_back(line); };
+  EXPECT_EQ(train_diffusion(o).step, 2);
+  EXPECT_TRUE(std::any_of(lines.begin(), lines.end(), [](const std::string& l) {
+    return l.find("actions balanced (exponent 0.5), drawn more often: hop 1.58x") != std::string::npos;
+  })) << "2 hop captions against a median action of 5: sqrt(5 / 2)";
   fs::remove_all(data);
 }
 
