@@ -109,8 +109,9 @@ moddm::cli::RegisterCommand reg("train diffusion",
                                 "e.g. models/text_encoder, instead of learning a vocabulary)] [--caption-balance E (draw a caption the less often "
                                 "the more training captions mean nearly the same, 1/n^E; 0.5 evens out rare kinds of motion)] "
                                 "[--action-balance E (draw the captions of clips whose labels.tsv action is rarer than the "
-                                "median one (median/n)^E times as often)] [--keep best|last (the model written: at the lowest validation loss, or at the last validation)] [--weight-average D (validate and "
-                                "save a moving average of the weights, decay D, e.g. 0.999)] ...",
+                                "median one (median/n)^E times as often)] [--keep best|last (the model written: at the "
+                                "lowest validation loss, or at the last validation)] [--weight-average D (validate and save a "
+                                "moving average of the weights, decay D, e.g. 0.999)] ...",
                                 run);
 
 }  // namespace

@@ -295,6 +295,14 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   // Checked before the clips are tokenized, so that a misspelt source name fails at once.
   const std::map<std::string, double> source_weights =
       o.source_weights.empty() ? std::map<std::string, double>{} : resolve_source_weights(train_set, o.source_weights);
+  const auto clip_labels = o.action_balance > 0 ? read_clip_labels(o.data_dir)
+                                                : std::unordered_map<std::string, ClipLabels>{};
+  if (o.action_balance > 0 && std::none_of(train_set.clips().begin(), train_set.clips().end(), [&](const MotionClip& c) {
+        const ClipLabels* l = find_clip_labels(clip_labels, c.id);
+        return l && !l->action.empty();
+      }))
+    throw std::invalid_argument("--action-balance needs action labels: no training clip of " + o.data_dir +
+                                " has one in labels.tsv's content column");
   const bool has_val = fs::exists(fs::path(o.data_dir) / "val.txt");
   // Rank 0 alone writes the token caches; the others read them when they are up to date.
   std::vector<TokenClip> train_clips = tokenize_dataset(
@@ -534,22 +542,18 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
 
   model->train();
   std::uniform_int_distribution<size_t> pick(0, train_segments.size() - 1);
-  // With source weights or caption balance a caption is drawn by its weight instead; the plain draw keeps older
-  // runs' stream.
+  // With source weights, caption or action balance a caption is drawn by its weight instead; the plain draw keeps
+  // older runs' stream.
   const bool weighted_draw = !source_weights.empty() || o.caption_balance > 0 || o.action_balance > 0;
   std::discrete_distribution<size_t> pick_weighted;
   if (weighted_draw) {
     std::vector<double> weights = caption_rarity_weights(train_segments, caption_table, o.caption_balance);
     if (o.action_balance > 0) {
-      const auto labels = read_clip_labels(o.data_dir);
       std::vector<std::string> actions;
       for (const TokenSegment& segment : train_segments) {
-        const ClipLabels* l = find_clip_labels(labels, train_set.clip(segment.clip).id);
+        const ClipLabels* l = find_clip_labels(clip_labels, train_set.clip(segment.clip).id);
         actions.push_back(l ? l->action : std::string());
       }
-      if (std::all_of(actions.begin(), actions.end(), [](const std::string& a) { return a.empty(); }))
-        throw std::invalid_argument("--action-balance needs action labels: no training clip of " + o.data_dir +
-                                    " has one in labels.tsv's content column");
       const std::vector<double> boost = rare_label_weights(actions, o.action_balance);
       std::map<std::string, double> raised;  // action -> its boost, for the log
       for (size_t i = 0; i < weights.size(); ++i) {
