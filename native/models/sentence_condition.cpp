@@ -15,22 +15,32 @@ void SentenceConditionConfig::validate() const {
   if (encoder_model.empty()) throw std::invalid_argument(what + ": names no encoder model");
   if (encoder_width < 1 || width < 1 || max_tokens < 3 || null_tokens < 1)
     throw std::invalid_argument(what + ": encoder_width, width and null_tokens must be >= 1 and max_tokens >= 3");
+  if (layers < 0 || heads < 1 || width % heads != 0)
+    throw std::invalid_argument(what + ": layers must be >= 0 and width a multiple of heads, got layers " +
+                                std::to_string(layers) + ", width " + std::to_string(width) + ", heads " +
+                                std::to_string(heads));
+  if (!(dropout >= 0.0 && dropout < 1.0)) throw std::invalid_argument(what + ": dropout must be in [0, 1)");
   model_file::require_at_most(encoder_width, 4096, what + ": encoder_width");
   model_file::require_at_most(width, 1024, what + ": width");
   model_file::require_at_most(max_tokens, 512, what + ": max_tokens");
   model_file::require_at_most(null_tokens, 64, what + ": null_tokens");
+  model_file::require_at_most(layers, 24, what + ": layers");
+  model_file::require_at_most(heads, 64, what + ": heads");
   model_file::require_network_size(network_values(), what);
 }
 
 int64_t SentenceConditionConfig::network_values() const {
-  return 2 * (encoder_width * width + width) + 2 * width + null_tokens * width;
+  return 2 * (encoder_width * width + width) + 2 * width + EncoderLayers::values(layers, width) + null_tokens * width;
 }
 
 nlohmann::json SentenceConditionConfig::to_json() const {
   return {{"encoder", {{"model", encoder_model}, {"safetensors_sha256", encoder_sha256}, {"width", encoder_width}}},
           {"width", width},
           {"max_tokens", max_tokens},
-          {"null_tokens", null_tokens}};
+          {"null_tokens", null_tokens},
+          {"layers", layers},
+          {"heads", heads},
+          {"dropout", dropout}};
 }
 
 SentenceConditionConfig SentenceConditionConfig::from_json(const nlohmann::json& j) {
@@ -47,6 +57,10 @@ SentenceConditionConfig SentenceConditionConfig::from_json(const nlohmann::json&
   c.width = model_file::config_int(j, "width", what);
   c.max_tokens = model_file::config_int(j, "max_tokens", what);
   c.null_tokens = model_file::config_int(j, "null_tokens", what);
+  // Models written before the condition had layers of its own have none.
+  if (j.contains("layers")) c.layers = model_file::config_int(j, "layers", what);
+  if (j.contains("heads")) c.heads = model_file::config_int(j, "heads", what);
+  c.dropout = j.value("dropout", 0.0);
   c.validate();
   return c;
 }
@@ -114,6 +128,7 @@ SentenceConditionImpl::SentenceConditionImpl(const SentenceConditionConfig& conf
   tokens_ = register_module("tokens", torch::nn::Linear(config_.encoder_width, config_.width));
   sentence_ = register_module("sentence", torch::nn::Linear(config_.encoder_width, config_.width));
   norm_ = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({config_.width})));
+  layers_ = EncoderLayers(*this, config_.layers, config_.width, config_.heads, config_.dropout);
   null_ = register_parameter("null_condition", torch::randn({config_.null_tokens, config_.width}) * 0.02);
 }
 
@@ -149,7 +164,7 @@ TextCondition SentenceConditionImpl::forward(const std::vector<const CaptionFeat
     sentences[b].copy_(c.sentence);
     valid[b].narrow(0, 1, n).fill_(true);
   }
-  auto features = norm_(torch::cat({sentence_(sentences).unsqueeze(1), tokens_(tokens)}, 1));
+  auto features = norm_(layers_.forward(torch::cat({sentence_(sentences).unsqueeze(1), tokens_(tokens)}, 1), valid));
   return select_conditions({features, valid}, null, use_null);
 }
 

@@ -1,8 +1,10 @@
 // The diffusion's condition read from a frozen pretrained sentence encoder (models/sentence_encoder.h): the
 // encoder's last-layer token features and its pooled, normalised sentence embedding, projected to the width the
 // denoiser cross-attends to. The sentence embedding becomes the first context position, the token features the
-// rest. A learned null sequence stands for a dropped caption (classifier-free guidance). The encoder stays frozen,
-// so training encodes each caption once (CaptionFeatureTable).
+// rest; optional trainable transformer layers then read them together, so that the condition can weigh the words
+// that tell motions apart ("left" against "right") over what the frozen sentence embedding holds. A learned null
+// sequence stands for a dropped caption (classifier-free guidance). The encoder stays frozen, so training encodes
+// each caption once (CaptionFeatureTable).
 #pragma once
 #include <torch/torch.h>
 
@@ -28,6 +30,9 @@ struct SentenceConditionConfig {
   int64_t width = 256;       // the context width the denoiser attends to
   int64_t max_tokens = 64;   // encoder tokens of a caption kept ([CLS] ... [SEP]); longer captions are cut
   int64_t null_tokens = 4;   // length of the learned null-condition sequence
+  int64_t layers = 0;        // trainable encoder layers over the projected features (models before them have none)
+  int64_t heads = 4;
+  double dropout = 0.0;
 
   void validate() const;
   int64_t network_values() const;
@@ -78,6 +83,7 @@ class SentenceConditionImpl : public torch::nn::Module {
   SentenceConditionConfig config_;
   torch::nn::Linear tokens_{nullptr}, sentence_{nullptr};
   torch::nn::LayerNorm norm_{nullptr};
+  EncoderLayers layers_;
   torch::Tensor null_;  // [null_tokens, width]
 };
 TORCH_MODULE(SentenceCondition);

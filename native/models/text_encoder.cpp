@@ -39,8 +39,7 @@ void TextEncoderConfig::validate() const {
 
 int64_t TextEncoderConfig::network_values() const {
   const int64_t d = width;
-  const int64_t layer = 2 * d + 4 * (d * d + d) + 2 * d + (d * 4 * d + 4 * d) + (4 * d * d + d);
-  return vocab_size * d + max_words * d + layers * layer + 2 * d + null_tokens * d;
+  return vocab_size * d + max_words * d + EncoderLayers::values(layers, d) + 2 * d + null_tokens * d;
 }
 
 nlohmann::json TextEncoderConfig::to_json() const {
@@ -122,18 +121,36 @@ torch::nn::Sequential feed_forward(int64_t width, double dropout) {
                                torch::nn::Linear(4 * width, width), torch::nn::Dropout(dropout));
 }
 
+EncoderLayers::EncoderLayers(torch::nn::Module& owner, int64_t layers, int64_t width, int64_t heads, double dropout) {
+  for (int64_t i = 0; i < layers; ++i) {
+    const std::string n = std::to_string(i);
+    norms1_.push_back(owner.register_module("norm1_" + n, torch::nn::LayerNorm(torch::nn::LayerNormOptions({width}))));
+    attention_.push_back(owner.register_module("attention" + n, Attention(width, heads, width, dropout)));
+    norms2_.push_back(owner.register_module("norm2_" + n, torch::nn::LayerNorm(torch::nn::LayerNormOptions({width}))));
+    mlp_.push_back(owner.register_module("mlp" + n, feed_forward(width, dropout)));
+  }
+}
+
+torch::Tensor EncoderLayers::forward(torch::Tensor x, const torch::Tensor& valid) {
+  for (size_t i = 0; i < attention_.size(); ++i) {
+    auto h = norms1_[i](x);
+    x = x + attention_[i](h, h, valid);
+    x = x + mlp_[i]->forward(norms2_[i](x));
+  }
+  return x;
+}
+
+int64_t EncoderLayers::values(int64_t layers, int64_t width) {
+  const int64_t d = width;
+  return layers * (2 * d + 4 * (d * d + d) + 2 * d + (d * 4 * d + 4 * d) + (4 * d * d + d));
+}
+
 TextEncoderImpl::TextEncoderImpl(const TextEncoderConfig& config) : config_(config) {
   config_.validate();
   const int64_t D = config_.width;
   words_ = register_module("words", torch::nn::Embedding(config_.vocab_size, D));
   positions_ = register_module("positions", torch::nn::Embedding(config_.max_words, D));
-  for (int64_t i = 0; i < config_.layers; ++i) {
-    const std::string n = std::to_string(i);
-    norms1_.push_back(register_module("norm1_" + n, torch::nn::LayerNorm(torch::nn::LayerNormOptions({D}))));
-    attention_.push_back(register_module("attention" + n, Attention(D, config_.heads, D, config_.dropout)));
-    norms2_.push_back(register_module("norm2_" + n, torch::nn::LayerNorm(torch::nn::LayerNormOptions({D}))));
-    mlp_.push_back(register_module("mlp" + n, feed_forward(D, config_.dropout)));
-  }
+  layers_ = EncoderLayers(*this, config_.layers, D, config_.heads, config_.dropout);
   final_norm_ = register_module("final_norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({D})));
   null_ = register_parameter("null_condition", torch::randn({config_.null_tokens, D}) * 0.02);
 }
@@ -145,12 +162,7 @@ TextCondition TextEncoderImpl::forward(const torch::Tensor& ids, const torch::Te
   if ((ids < 0).any().item<bool>() || (ids >= config_.vocab_size).any().item<bool>())
     throw std::invalid_argument("text encoder: word id outside the vocabulary");
   auto x = words_(ids) + positions_(torch::arange(ids.size(1), torch::kLong)).unsqueeze(0);
-  for (size_t i = 0; i < attention_.size(); ++i) {
-    auto h = norms1_[i](x);
-    x = x + attention_[i](h, h, valid);
-    x = x + mlp_[i]->forward(norms2_[i](x));
-  }
-  return {final_norm_(x), valid};
+  return {final_norm_(layers_.forward(x, valid)), valid};
 }
 
 TextCondition TextEncoderImpl::null_condition(int64_t batch) const {

@@ -67,6 +67,23 @@ TORCH_MODULE(Attention);
 // Linear(D, 4D) -> GELU -> Linear(4D, D) -> dropout.
 torch::nn::Sequential feed_forward(int64_t width, double dropout);
 
+// Pre-LN transformer encoder layers (self-attention over the valid positions, then an MLP), registered on their
+// owner as norm1_<i>, attention<i>, norm2_<i> and mlp<i>, so that the owner's weight file names them directly.
+class EncoderLayers {
+ public:
+  EncoderLayers() = default;
+  EncoderLayers(torch::nn::Module& owner, int64_t layers, int64_t width, int64_t heads, double dropout);
+  // x [B, S, D], valid [B, S] bool.
+  torch::Tensor forward(torch::Tensor x, const torch::Tensor& valid);
+  // Parameters of `layers` such layers of width `width`.
+  static int64_t values(int64_t layers, int64_t width);
+
+ private:
+  std::vector<torch::nn::LayerNorm> norms1_, norms2_;
+  std::vector<Attention> attention_;
+  std::vector<torch::nn::Sequential> mlp_;
+};
+
 class TextEncoderImpl : public torch::nn::Module {
  public:
   explicit TextEncoderImpl(const TextEncoderConfig& config);
@@ -79,9 +96,7 @@ class TextEncoderImpl : public torch::nn::Module {
  private:
   TextEncoderConfig config_;
   torch::nn::Embedding words_{nullptr}, positions_{nullptr};
-  std::vector<torch::nn::LayerNorm> norms1_, norms2_;
-  std::vector<Attention> attention_;
-  std::vector<torch::nn::Sequential> mlp_;
+  EncoderLayers layers_;
   torch::nn::LayerNorm final_norm_{nullptr};
   torch::Tensor null_;  // [null_tokens, width]
 };

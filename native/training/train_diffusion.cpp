@@ -280,6 +280,9 @@ DiffusionValidation validate_diffusion(MotionDiffusion& model, const MaskAndRepl
 TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   if (o.iterations <= 0 || o.batch <= 0 || !(o.lr > 0))
     throw std::invalid_argument("iterations, batch and lr must be positive");
+  if (o.sentence_layers > 0 && o.text_encoder.empty())
+    throw std::invalid_argument("--sentence-layers goes with --text-encoder DIR for a new model (the layers read that "
+                                "encoder's features); a checkpoint or --init-from model keeps the layers it has");
   o.distributed.check_batch(o.batch);  // refused before the rendezvous
   const Distributed ranks(o.distributed);
   auto log = [&](const std::string& line) {
@@ -356,6 +359,9 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
     config.sentence = SentenceConditionConfig{};
     config.sentence->describe_encoder(*SentenceEncoder::load(o.text_encoder));
     config.sentence->width = config.denoiser.width;
+    config.sentence->layers = o.sentence_layers;
+    config.sentence->heads = config.denoiser.heads;
+    config.sentence->dropout = config.denoiser.dropout;
     config.denoiser.num_codes = tokenizer.codebook_size();
     config.denoiser.context_width = config.sentence->width;
     config.frames_per_token = fpt;

@@ -119,6 +119,9 @@ struct TrainDiffusionOptions {
   // encoder instead of learning a vocabulary (then word_dropout and min_word_count do not apply). Empty: its own
   // vocabulary, as v3.
   std::string text_encoder;
+  // With text_encoder: trainable transformer layers over the frozen encoder's projected features (0: the features
+  // go to the denoiser's cross-attention as they are, as in v4).
+  int64_t sentence_layers = 0;
   // Share of the training captions drawn from each source of the prepared set (labels.tsv's dataset column),
   // uniform within a source (or by caption_balance); empty: every caption segment equally likely, as before the option.
   SourceWeights source_weights;

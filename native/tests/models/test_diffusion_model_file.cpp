@@ -222,6 +222,15 @@ TEST(ModelFile, DiffusionNetworkSizeIsKnownBeforeBuildingAndBounded) {
     EXPECT_EQ(c.denoiser.network_values(), held(*Denoiser(c.denoiser)));
     EXPECT_EQ(c.text.network_values(), held(*TextEncoder(c.text)));
   }
+  SentenceConditionConfig sentence;
+  sentence.encoder_width = 6;
+  sentence.width = 10;
+  sentence.heads = 5;
+  sentence.null_tokens = 3;
+  for (int64_t layers : {0, 2}) {
+    sentence.layers = layers;
+    EXPECT_EQ(sentence.network_values(), held(*SentenceCondition(sentence))) << layers << " layers";
+  }
 
   const fs::path dir = fs::temp_directory_path() / ("moddm_test_diffusion_size_" + std::to_string(::getpid()));
   fs::remove_all(dir);
@@ -238,6 +247,32 @@ TEST(ModelFile, DiffusionNetworkSizeIsKnownBeforeBuildingAndBounded) {
   EXPECT_NE(error.find("more than the limit of 100000000"), std::string::npos) << error;
   EXPECT_NE(error.find((dir / kDiffusionManifest).string()), std::string::npos) << error;
   fs::remove_all(dir);
+}
+
+// A sentence condition's own layers are part of its configuration; one written before it had any (v4) reads as
+// none, and impossible values are refused by name.
+TEST(ModelFile, SentenceConditionLayersRoundTripAndOlderFilesHaveNone) {
+  SentenceConditionConfig c;
+  c.layers = 2;
+  c.dropout = 0.1;
+  const SentenceConditionConfig back = SentenceConditionConfig::from_json(c.to_json());
+  EXPECT_EQ(back.layers, 2);
+  EXPECT_EQ(back.heads, 4);
+  EXPECT_DOUBLE_EQ(back.dropout, 0.1);
+  nlohmann::json older = c.to_json();
+  for (const char* key : {"layers", "heads", "dropout"}) older.erase(key);
+  EXPECT_EQ(SentenceConditionConfig::from_json(older).layers, 0);
+  nlohmann::json odd = c.to_json();
+  odd["heads"] = 3;  // 256 is no multiple of 3
+  try {
+    SentenceConditionConfig::from_json(odd);
+    ADD_FAILURE() << "heads that do not divide the width were accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("width a multiple of heads"), std::string::npos) << e.what();
+  }
+  odd["heads"] = 4;
+  odd["layers"] = 25;
+  EXPECT_ANY_THROW(SentenceConditionConfig::from_json(odd));
 }
 
 TEST(ModelFile, BlendingInterpolatesTwoTrainingsOfOneModelAndRefusesOthers) {

@@ -92,6 +92,41 @@ TEST_F(TrainSentenceDiffusion, TrainsResumesAndGeneratesFromUnseenSentences) {
   EXPECT_TRUE(generator->encode_prompt("a person jumps up").ids.empty()) << "no vocabulary to read words with";
 }
 
+// Trainable layers over the encoder's features: trained with the rest, written with the model and read back; a
+// manifest that drops them no longer matches its weights, and asking for them without an encoder is refused.
+TEST_F(TrainSentenceDiffusion, LayersOverTheEncoderFeaturesTrainAndTravelWithTheModel) {
+  TinySetup s;
+  auto o = sentence_options(s, 40);
+  o.sentence_layers = 1;
+  train_diffusion(o);
+  const std::vector<double> val = validation_losses(s.model / kDiffusionTrainLog);
+  ASSERT_EQ(val.size(), 2u);
+  EXPECT_LT(val.back(), val.front());
+  nlohmann::json manifest;
+  std::ifstream(s.model / kDiffusionManifest) >> manifest;
+  EXPECT_EQ(manifest["config"]["sentence_condition"]["layers"], 1);
+
+  auto generator = MotionGenerator::load(s.model.string());
+  GenerationRequest req;
+  req.prompt = "a person walks to the left";
+  req.seconds = 2.4;
+  req.sampling.steps = 10;
+  req.sampling.seed = 2;
+  const torch::Tensor tokens = generator->generate(req).tokens;
+  EXPECT_TRUE(torch::equal(tokens, MotionGenerator::load(s.model.string())->generate(req).tokens))
+      << "a reloaded model generates the same tokens";
+
+  manifest["config"]["sentence_condition"]["layers"] = 0;
+  std::ofstream(s.model / kDiffusionManifest) << manifest.dump();
+  const std::string error = error_of([&] { MotionGenerator::load(s.model.string()); });
+  EXPECT_NE(error.find("holds unexpected tensor 'sentence_condition."), std::string::npos) << error;
+
+  TrainDiffusionOptions plain = s.options(5);
+  plain.sentence_layers = 1;
+  EXPECT_NE(error_of([&] { train_diffusion(plain); }).find("--sentence-layers goes with --text-encoder"),
+            std::string::npos);
+}
+
 // Six walks worded differently and one jump: balanced by meaning, the jump is drawn more often than any walk. A
 // model with its own vocabulary has no sentence embeddings to compare, and training it so is refused.
 TEST_F(TrainSentenceDiffusion, CaptionBalanceDrawsARareKindOfMotionMoreOften) {
