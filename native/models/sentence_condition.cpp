@@ -15,7 +15,8 @@ void SentenceConditionConfig::validate() const {
   if (encoder_model.empty()) throw std::invalid_argument(what + ": names no encoder model");
   if (encoder_width < 1 || width < 1 || max_tokens < 3 || null_tokens < 1)
     throw std::invalid_argument(what + ": encoder_width, width and null_tokens must be >= 1 and max_tokens >= 3");
-  if (layers < 0 || heads < 1 || width % heads != 0)
+  // heads only shape the layers: a model without them (every one written before they existed) may have any width.
+  if (layers < 0 || heads < 1 || (layers > 0 && width % heads != 0))
     throw std::invalid_argument(what + ": layers must be >= 0 and width a multiple of heads, got layers " +
                                 std::to_string(layers) + ", width " + std::to_string(width) + ", heads " +
                                 std::to_string(heads));
