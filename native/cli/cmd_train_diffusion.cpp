@@ -10,11 +10,11 @@
 namespace {
 
 int run(const std::vector<std::string>& argv) {
-  moddm::cli::Args args(argv, {"resume"});
+  moddm::cli::Args args(argv, {"resume", "sentence-lexicon"});
   args.allow_only(moddm::cli::with_distributed_flags(moddm::cli::with_token_search_flags(
       {"data", "model", "iterations", "stop-after", "batch", "lr", "warmup", "seed", "threads", "resume", "val-every",
        "checkpoint-every", "log-every", "val-samples", "width", "layers", "heads", "text-width", "text-layers", "steps",
-       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder", "sentence-layers", "caption-balance", "action-balance", "keep", "weight-average"})));
+       "dropout", "caption-drop", "aux-weight", "min-word-count", "init-from", "word-dropout", "source-weights", "text-encoder", "sentence-layers", "sentence-lexicon", "caption-balance", "action-balance", "keep", "weight-average"})));
   moddm::TrainDiffusionOptions o;
   o.data_dir = args.require("data");
   o.model_dir = args.require("model");
@@ -32,6 +32,7 @@ int run(const std::vector<std::string>& argv) {
   o.sentence_layers = args.get_int("sentence-layers", int(o.sentence_layers));
   if (o.sentence_layers < 0 || o.sentence_layers > 24)
     throw std::invalid_argument("--sentence-layers must be in [0, 24], got " + std::to_string(o.sentence_layers));
+  o.sentence_lexicon = args.has("sentence-lexicon");
   o.source_weights = moddm::parse_source_weights(args.get("source-weights", ""));
   o.token_search = moddm::cli::token_search_flags(args, o.token_search);
   o.distributed = moddm::cli::distributed_flags(args);
@@ -110,7 +111,8 @@ moddm::cli::RegisterCommand reg("train diffusion",
                                 "--master HOST:PORT (data-parallel, docs/DISTRIBUTED.md)] [--word-dropout P (share of caption words read as <unk>; "
                                 "0 by default, 0.05-0.1 for a new model)] [--text-encoder DIR (read captions through that frozen sentence encoder, "
                                 "e.g. models/text_encoder, instead of learning a vocabulary)] [--sentence-layers N (trainable transformer layers "
-                                "over that encoder's features; 0 by default)] [--caption-balance E (draw a caption the less often "
+                                "over that encoder's features; 0 by default)] [--sentence-lexicon (a trainable offset for each word piece of at "
+                                "least --min-word-count training captions; --word-dropout is the share read without it)] [--caption-balance E (draw a caption the less often "
                                 "the more training captions mean nearly the same, 1/n^E; 0.5 evens out rare kinds of motion)] "
                                 "[--action-balance E (draw the captions of clips whose labels.tsv action is rarer than the "
                                 "median one (median/n)^E times as often)] [--keep best|last (the model written: at the "

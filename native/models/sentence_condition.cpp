@@ -1,5 +1,6 @@
 #include "models/sentence_condition.h"
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <stdexcept>
@@ -21,6 +22,12 @@ void SentenceConditionConfig::validate() const {
                                 std::to_string(layers) + ", width " + std::to_string(width) + ", heads " +
                                 std::to_string(heads));
   if (!(dropout >= 0.0 && dropout < 1.0)) throw std::invalid_argument(what + ": dropout must be in [0, 1)");
+  if (!(lexicon_dropout >= 0.0 && lexicon_dropout < 1.0))
+    throw std::invalid_argument(what + ": lexicon dropout must be in [0, 1)");
+  for (size_t i = 0; i < lexicon.size(); ++i)
+    if (lexicon[i] < 0 || (i > 0 && lexicon[i] <= lexicon[i - 1]))
+      throw std::invalid_argument(what + ": the lexicon's word-piece ids must be >= 0 and ascending, without repeats");
+  model_file::require_at_most(int64_t(lexicon.size()), 1 << 20, what + ": lexicon size");
   model_file::require_at_most(encoder_width, 4096, what + ": encoder_width");
   model_file::require_at_most(width, 1024, what + ": width");
   model_file::require_at_most(max_tokens, 512, what + ": max_tokens");
@@ -31,7 +38,9 @@ void SentenceConditionConfig::validate() const {
 }
 
 int64_t SentenceConditionConfig::network_values() const {
-  return 2 * (encoder_width * width + width) + 2 * width + EncoderLayers::values(layers, width) + null_tokens * width;
+  const int64_t lexicon_rows = lexicon.empty() ? 0 : int64_t(lexicon.size()) + 1;
+  return 2 * (encoder_width * width + width) + 2 * width + EncoderLayers::values(layers, width) +
+         lexicon_rows * width + null_tokens * width;
 }
 
 nlohmann::json SentenceConditionConfig::to_json() const {
@@ -41,7 +50,8 @@ nlohmann::json SentenceConditionConfig::to_json() const {
           {"null_tokens", null_tokens},
           {"layers", layers},
           {"heads", heads},
-          {"dropout", dropout}};
+          {"dropout", dropout},
+          {"lexicon", {{"pieces", lexicon}, {"dropout", lexicon_dropout}}}};
 }
 
 SentenceConditionConfig SentenceConditionConfig::from_json(const nlohmann::json& j) {
@@ -62,6 +72,16 @@ SentenceConditionConfig SentenceConditionConfig::from_json(const nlohmann::json&
   if (j.contains("layers")) c.layers = model_file::config_int(j, "layers", what);
   if (j.contains("heads")) c.heads = model_file::config_int(j, "heads", what);
   c.dropout = j.value("dropout", 0.0);
+  if (j.contains("lexicon")) {
+    const nlohmann::json& l = j["lexicon"];
+    if (!l.is_object() || !l.contains("pieces") || !l["pieces"].is_array())
+      throw std::runtime_error(what + ": \"lexicon\" must be an object with a \"pieces\" array of word-piece ids");
+    for (const nlohmann::json& id : l["pieces"]) {
+      if (!id.is_number_integer()) throw std::runtime_error(what + ": \"lexicon\".\"pieces\" holds a non-integer");
+      c.lexicon.push_back(id.get<int64_t>());
+    }
+    c.lexicon_dropout = l.value("dropout", 0.0);
+  }
   c.validate();
   return c;
 }
@@ -84,6 +104,10 @@ void SentenceConditionConfig::check_encoder(const SentenceEncoder& encoder, cons
                              " (weights " + found.encoder_sha256.substr(0, 12) + ", width " +
                              std::to_string(found.encoder_width) +
                              "); install the right one with scripts/fetch_text_encoder.py or point MODDM_TEXT_ENCODER at it");
+  if (!lexicon.empty() && lexicon.back() >= encoder.config().vocab_size)
+    throw std::runtime_error(model_path + ": its lexicon names word piece " + std::to_string(lexicon.back()) +
+                             " but the encoder's vocabulary has " + std::to_string(encoder.config().vocab_size) +
+                             "; the model file is damaged or was written for another encoder");
 }
 
 std::vector<CaptionFeatures> encode_captions(const SentenceEncoder& encoder, const std::vector<std::string>& sentences,
@@ -95,7 +119,7 @@ std::vector<CaptionFeatures> encode_captions(const SentenceEncoder& encoder, con
     const int64_t real = std::min<int64_t>(f.valid[int64_t(i)].sum().item<int64_t>(), max_tokens);
     // Copies made outside inference mode, so that training can differentiate through what reads them.
     out.push_back({f.tokens[int64_t(i)].narrow(0, 0, real).to(torch::kHalf).clone(),
-                   f.sentences[int64_t(i)].to(torch::kHalf).clone()});
+                   f.ids[int64_t(i)].narrow(0, 0, real).clone(), f.sentences[int64_t(i)].to(torch::kHalf).clone()});
   }
   return out;
 }
@@ -124,12 +148,40 @@ int64_t CaptionFeatureTable::find(const std::string& text) const {
   return it == index_.end() ? -1 : it->second;
 }
 
+std::vector<int64_t> caption_lexicon(const SentenceEncoder& encoder, const std::vector<std::string>& captions,
+                                     int64_t min_captions) {
+  std::unordered_map<std::string, bool> seen;
+  std::unordered_map<int64_t, int64_t> captions_with;
+  for (const std::string& caption : captions) {
+    if (!seen.emplace(caption, true).second) continue;
+    std::vector<int64_t> ids = encoder.token_ids(caption);
+    if (ids.size() < 2) continue;
+    std::sort(ids.begin() + 1, ids.end() - 1);
+    const auto pieces_end = std::unique(ids.begin() + 1, ids.end() - 1);
+    for (auto it = ids.begin() + 1; it != pieces_end; ++it) ++captions_with[*it];
+  }
+  std::vector<int64_t> lexicon;
+  for (const auto& [id, n] : captions_with)
+    if (n >= min_captions) lexicon.push_back(id);
+  std::sort(lexicon.begin(), lexicon.end());
+  return lexicon;
+}
+
 SentenceConditionImpl::SentenceConditionImpl(const SentenceConditionConfig& config) : config_(config) {
   config_.validate();
   tokens_ = register_module("tokens", torch::nn::Linear(config_.encoder_width, config_.width));
   sentence_ = register_module("sentence", torch::nn::Linear(config_.encoder_width, config_.width));
   norm_ = register_module("norm", torch::nn::LayerNorm(torch::nn::LayerNormOptions({config_.width})));
   layers_ = EncoderLayers(*this, config_.layers, config_.width, config_.heads, config_.dropout);
+  if (!config_.lexicon.empty()) {
+    const int64_t rows = int64_t(config_.lexicon.size()) + 1;
+    lexicon_ = register_module(
+        "lexicon", torch::nn::Embedding(torch::nn::EmbeddingOptions(rows, config_.width).padding_idx(0)));
+    // Offsets start at zero: a new lexicon reads every caption as the frozen features do.
+    torch::NoGradGuard no_grad;
+    lexicon_->weight.zero_();
+    for (size_t i = 0; i < config_.lexicon.size(); ++i) lexicon_rows_.emplace(config_.lexicon[i], int64_t(i) + 1);
+  }
   null_ = register_parameter("null_condition", torch::randn({config_.null_tokens, config_.width}) * 0.02);
 }
 
@@ -154,6 +206,7 @@ TextCondition SentenceConditionImpl::forward(const std::vector<const CaptionFeat
   auto valid = torch::zeros({B, longest + 1}, torch::kBool);
   valid.narrow(1, 0, 1).fill_(true);
   auto use_null = torch::zeros({B}, torch::kBool);
+  std::vector<int64_t> lexicon_rows(size_t(B * longest), 0);
   for (int64_t b = 0; b < B; ++b) {
     if (null_row[size_t(b)]) {
       use_null[b] = true;
@@ -164,8 +217,24 @@ TextCondition SentenceConditionImpl::forward(const std::vector<const CaptionFeat
     tokens[b].narrow(0, 0, n).copy_(c.tokens);
     sentences[b].copy_(c.sentence);
     valid[b].narrow(0, 1, n).fill_(true);
+    if (lexicon_) {
+      const auto ids = c.ids.accessor<int64_t, 1>();
+      for (int64_t i = 0; i < n; ++i) {
+        const auto row = lexicon_rows_.find(ids[i]);
+        if (row != lexicon_rows_.end()) lexicon_rows[size_t(b * longest + i)] = row->second;
+      }
+    }
   }
-  auto features = norm_(layers_.forward(torch::cat({sentence_(sentences).unsqueeze(1), tokens_(tokens)}, 1), valid));
+  torch::Tensor token_features = tokens_(tokens);
+  if (lexicon_) {
+    torch::Tensor rows = torch::tensor(lexicon_rows, torch::kInt64).view({B, longest});
+    // Dropped pieces teach the denoiser to read a caption whose words it has no offset for.
+    if (is_training() && config_.lexicon_dropout > 0)
+      rows = rows * (torch::rand({B, longest}) >= config_.lexicon_dropout).to(torch::kInt64);
+    token_features = token_features + lexicon_(rows);
+  }
+  auto features =
+      norm_(layers_.forward(torch::cat({sentence_(sentences).unsqueeze(1), token_features}, 1), valid));
   return select_conditions({features, valid}, null, use_null);
 }
 

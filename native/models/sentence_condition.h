@@ -2,7 +2,9 @@
 // encoder's last-layer token features and its pooled, normalised sentence embedding, projected to the width the
 // denoiser cross-attends to. The sentence embedding becomes the first context position, the token features the
 // rest; optional trainable transformer layers then read them together, so that the condition can weigh the words
-// that tell motions apart ("left" against "right") over what the frozen sentence embedding holds. A learned null
+// that tell motions apart ("left" against "right") over what the frozen sentence embedding holds. An optional
+// lexicon gives each word piece of the training captions a trainable offset on its projected features, the
+// word-level capacity of a learned vocabulary (v3's) over the encoder's generality. A learned null
 // sequence stands for a dropped caption (classifier-free guidance). The encoder stays frozen, so training encodes
 // each caption once (CaptionFeatureTable).
 #pragma once
@@ -33,6 +35,10 @@ struct SentenceConditionConfig {
   int64_t layers = 0;        // trainable encoder layers over the projected features (models before them have none)
   int64_t heads = 4;
   double dropout = 0.0;
+  // Encoder word-piece ids with a trainable offset, ascending (models before the lexicon have none). A piece outside
+  // it, as in a sentence nobody trained on, is read through the frozen features alone.
+  std::vector<int64_t> lexicon;
+  double lexicon_dropout = 0.0;  // share of training caption pieces read without their offset
 
   void validate() const;
   int64_t network_values() const;
@@ -44,10 +50,10 @@ struct SentenceConditionConfig {
   void check_encoder(const SentenceEncoder& encoder, const std::string& model_path) const;
 };
 
-// One caption through the encoder: its real tokens' features [S, encoder_width] and its sentence embedding
-// [encoder_width], float16 (the table of a training set is held in memory).
+// One caption through the encoder: its real tokens' features [S, encoder_width], their word-piece ids [S] (int64)
+// and its sentence embedding [encoder_width]; the features float16 (the table of a training set is held in memory).
 struct CaptionFeatures {
-  torch::Tensor tokens, sentence;
+  torch::Tensor tokens, ids, sentence;
 };
 
 // Every distinct caption of a set, encoded once.
@@ -71,6 +77,10 @@ class CaptionFeatureTable {
 std::vector<CaptionFeatures> encode_captions(const SentenceEncoder& encoder, const std::vector<std::string>& sentences,
                                              int64_t max_tokens);
 
+// The word pieces (ids, ascending) of at least `min_captions` of `captions`, [CLS] and [SEP] left out: a lexicon.
+std::vector<int64_t> caption_lexicon(const SentenceEncoder& encoder, const std::vector<std::string>& captions,
+                                     int64_t min_captions);
+
 class SentenceConditionImpl : public torch::nn::Module {
  public:
   explicit SentenceConditionImpl(const SentenceConditionConfig& config);
@@ -84,6 +94,8 @@ class SentenceConditionImpl : public torch::nn::Module {
   torch::nn::Linear tokens_{nullptr}, sentence_{nullptr};
   torch::nn::LayerNorm norm_{nullptr};
   EncoderLayers layers_;
+  torch::nn::Embedding lexicon_{nullptr};  // row 0: pieces outside the lexicon, kept at zero
+  std::unordered_map<int64_t, int64_t> lexicon_rows_;
   torch::Tensor null_;  // [null_tokens, width]
 };
 TORCH_MODULE(SentenceCondition);

@@ -197,7 +197,9 @@ SentenceFeatures SentenceEncoder::encode(const std::vector<std::string>& sentenc
     valid[b].narrow(0, 0, n).fill_(true);
   }
   torch::InferenceMode inference;
-  return network_->forward(packed, valid);
+  SentenceFeatures features = network_->forward(packed, valid);
+  features.ids = packed;
+  return features;
 }
 
 }  // namespace moddm

@@ -38,9 +38,10 @@ struct SentenceEncoderConfig {
 };
 
 // Last-layer features [B, S, width] of each token ([CLS] and [SEP] included), which of them are real tokens
-// ([B, S] bool; the rest is padding) and the sentence embeddings [B, width], of unit length.
+// ([B, S] bool; the rest is padding), the sentence embeddings [B, width], of unit length, and, from
+// SentenceEncoder::encode, the token ids [B, S] (int64, padded with [PAD]).
 struct SentenceFeatures {
-  torch::Tensor tokens, valid, sentences;
+  torch::Tensor tokens, valid, sentences, ids;
 };
 
 // The network. Tensor names: word_embeddings (a float16 buffer), position_embeddings, token_type_embeddings,

@@ -280,9 +280,10 @@ DiffusionValidation validate_diffusion(MotionDiffusion& model, const MaskAndRepl
 TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   if (o.iterations <= 0 || o.batch <= 0 || !(o.lr > 0))
     throw std::invalid_argument("iterations, batch and lr must be positive");
-  if (o.sentence_layers > 0 && o.text_encoder.empty())
-    throw std::invalid_argument("--sentence-layers goes with --text-encoder DIR for a new model (the layers read that "
-                                "encoder's features); a checkpoint or --init-from model keeps the layers it has");
+  if ((o.sentence_layers > 0 || o.sentence_lexicon) && o.text_encoder.empty())
+    throw std::invalid_argument(std::string(o.sentence_layers > 0 ? "--sentence-layers" : "--sentence-lexicon") +
+                                " goes with --text-encoder DIR for a new model (it reads that encoder's features); a "
+                                "checkpoint or --init-from model keeps the condition it has");
   o.distributed.check_batch(o.batch);  // refused before the rendezvous
   const Distributed ranks(o.distributed);
   auto log = [&](const std::string& line) {
@@ -357,7 +358,14 @@ TrainDiffusionResult train_diffusion(const TrainDiffusionOptions& o) {
   } else if (!o.text_encoder.empty()) {
     vocabulary = Vocabulary::build({});  // the special tokens alone: captions are read by the encoder
     config.sentence = SentenceConditionConfig{};
-    config.sentence->describe_encoder(*SentenceEncoder::load(o.text_encoder));
+    const auto encoder = SentenceEncoder::load(o.text_encoder);
+    config.sentence->describe_encoder(*encoder);
+    if (o.sentence_lexicon) {
+      config.sentence->lexicon = caption_lexicon(*encoder, caption_texts(train_clips), o.min_word_count);
+      config.sentence->lexicon_dropout = o.word_dropout;
+      log("lexicon: " + std::to_string(config.sentence->lexicon.size()) + " word pieces of at least " +
+          std::to_string(o.min_word_count) + " training captions");
+    }
     config.sentence->width = config.denoiser.width;
     config.sentence->layers = o.sentence_layers;
     config.sentence->heads = config.denoiser.heads;

@@ -116,12 +116,15 @@ struct TrainDiffusionOptions {
   int64_t log_every = 50;
   int64_t val_samples = 512;  // validation (segment, step) pairs, fixed across the run
   // A sentence-encoder directory (scripts/fetch_text_encoder.py): the new model reads captions through that frozen
-  // encoder instead of learning a vocabulary (then word_dropout and min_word_count do not apply). Empty: its own
-  // vocabulary, as v3.
+  // encoder instead of learning a vocabulary (then word_dropout and min_word_count apply to sentence_lexicon only).
+  // Empty: its own vocabulary, as v3.
   std::string text_encoder;
   // With text_encoder: trainable transformer layers over the frozen encoder's projected features (0: the features
   // go to the denoiser's cross-attention as they are, as in v4).
   int64_t sentence_layers = 0;
+  // With text_encoder: a trainable offset for every word piece of at least min_word_count training captions, added
+  // to its frozen features; word_dropout is the share of pieces read without it in training.
+  bool sentence_lexicon = false;
   // Share of the training captions drawn from each source of the prepared set (labels.tsv's dataset column),
   // uniform within a source (or by caption_balance); empty: every caption segment equally likely, as before the option.
   SourceWeights source_weights;

@@ -231,6 +231,8 @@ TEST(ModelFile, DiffusionNetworkSizeIsKnownBeforeBuildingAndBounded) {
     sentence.layers = layers;
     EXPECT_EQ(sentence.network_values(), held(*SentenceCondition(sentence))) << layers << " layers";
   }
+  sentence.lexicon = {3, 8, 40};
+  EXPECT_EQ(sentence.network_values(), held(*SentenceCondition(sentence))) << "with a lexicon";
 
   const fs::path dir = fs::temp_directory_path() / ("moddm_test_diffusion_size_" + std::to_string(::getpid()));
   fs::remove_all(dir);
@@ -273,6 +275,54 @@ TEST(ModelFile, SentenceConditionLayersRoundTripAndOlderFilesHaveNone) {
   odd["heads"] = 4;
   odd["layers"] = 25;
   EXPECT_ANY_THROW(SentenceConditionConfig::from_json(odd));
+}
+
+// A lexicon's word pieces travel with the configuration (older files have none), out-of-order ids are refused, and
+// its offsets move only the context positions of the pieces it holds: a new lexicon (all offsets zero) reads as
+// the frozen features alone.
+TEST(ModelFile, SentenceConditionLexiconOffsetsOnlyItsOwnPieces) {
+  SentenceConditionConfig c;
+  c.encoder_width = 6;
+  c.width = 8;
+  c.lexicon = {4, 9};
+  c.lexicon_dropout = 0.3;
+  const SentenceConditionConfig back = SentenceConditionConfig::from_json(c.to_json());
+  EXPECT_EQ(back.lexicon, c.lexicon);
+  EXPECT_DOUBLE_EQ(back.lexicon_dropout, 0.3);
+  nlohmann::json older = c.to_json();
+  older.erase("lexicon");
+  EXPECT_TRUE(SentenceConditionConfig::from_json(older).lexicon.empty());
+  nlohmann::json odd = c.to_json();
+  odd["lexicon"]["pieces"] = {9, 4};
+  EXPECT_ANY_THROW(SentenceConditionConfig::from_json(odd));
+
+  torch::manual_seed(3);
+  SentenceCondition with_lexicon(c);
+  SentenceConditionConfig plain_config = c;
+  plain_config.lexicon.clear();
+  SentenceCondition plain(plain_config);
+  for (const auto& [name, t] : model_file::module_tensors(*plain)) {
+    torch::NoGradGuard no_grad;
+    model_file::module_tensors(*with_lexicon).at(name).copy_(t);
+  }
+  with_lexicon->eval();
+  plain->eval();
+  const CaptionFeatures walk{torch::randn({4, 6}).to(torch::kHalf), torch::tensor({101, 9, 7, 102}, torch::kInt64),
+                             torch::randn({6}).to(torch::kHalf)};
+  const CaptionFeatures other{torch::randn({3, 6}).to(torch::kHalf), torch::tensor({101, 5, 102}, torch::kInt64),
+                              torch::randn({6}).to(torch::kHalf)};
+  const std::vector<const CaptionFeatures*> both = {&walk, &other};
+  torch::NoGradGuard no_grad;
+  EXPECT_TRUE(torch::allclose(with_lexicon->forward(both).features, plain->forward(both).features))
+      << "zero offsets read the caption as the frozen features do";
+  model_file::module_tensors(*with_lexicon).at("lexicon.weight")[2].copy_(torch::linspace(-1, 1, 8));  // piece 9
+  const torch::Tensor moved = with_lexicon->forward(both).features - plain->forward(both).features;
+  // Context position 0 is the sentence embedding, 1 + i the caption's token i: piece 9 is walk's token 1.
+  EXPECT_GT(moved[0][2].abs().max().item<double>(), 1e-3);
+  moved[0][2].zero_();
+  EXPECT_LT(moved.abs().max().item<double>(), 1e-6) << "no other position moves";
+  EXPECT_TRUE(torch::equal(with_lexicon->forward(both).features, with_lexicon->forward(both).features))
+      << "no dropout outside training";
 }
 
 TEST(ModelFile, BlendingInterpolatesTwoTrainingsOfOneModelAndRefusesOthers) {

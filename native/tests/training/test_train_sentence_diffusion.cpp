@@ -3,6 +3,7 @@
 // encoder, generates from sentences it never saw, and refuses an encoder other than the one it was trained with.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -26,6 +27,27 @@ TrainDiffusionOptions sentence_options(const TinySetup& s, int64_t iterations) {
   TrainDiffusionOptions o = s.options(iterations);
   o.text_encoder = kEncoder.string();
   return o;
+}
+
+// Trains `o` for its 40 steps (validations at 20 and 40), expects the validation loss to fall and a reloaded model
+// to generate the same tokens as the one just written; the model's manifest.
+nlohmann::json train_and_reload(const TrainDiffusionOptions& o) {
+  train_diffusion(o);
+  const fs::path model = o.model_dir;
+  const std::vector<double> val = validation_losses(model / kDiffusionTrainLog);
+  EXPECT_EQ(val.size(), 2u);
+  if (val.size() == 2) EXPECT_LT(val.back(), val.front());
+  GenerationRequest req;
+  req.prompt = "a person walks to the left";
+  req.seconds = 2.4;
+  req.sampling.steps = 10;
+  req.sampling.seed = 2;
+  EXPECT_TRUE(torch::equal(MotionGenerator::load(model.string())->generate(req).tokens,
+                           MotionGenerator::load(model.string())->generate(req).tokens))
+      << "a reloaded model generates the same tokens";
+  nlohmann::json manifest;
+  std::ifstream(model / kDiffusionManifest) >> manifest;
+  return manifest;
 }
 
 class TrainSentenceDiffusion : public ::testing::Test {
@@ -98,23 +120,8 @@ TEST_F(TrainSentenceDiffusion, LayersOverTheEncoderFeaturesTrainAndTravelWithThe
   TinySetup s;
   auto o = sentence_options(s, 40);
   o.sentence_layers = 1;
-  train_diffusion(o);
-  const std::vector<double> val = validation_losses(s.model / kDiffusionTrainLog);
-  ASSERT_EQ(val.size(), 2u);
-  EXPECT_LT(val.back(), val.front());
-  nlohmann::json manifest;
-  std::ifstream(s.model / kDiffusionManifest) >> manifest;
+  nlohmann::json manifest = train_and_reload(o);
   EXPECT_EQ(manifest["config"]["sentence_condition"]["layers"], 1);
-
-  auto generator = MotionGenerator::load(s.model.string());
-  GenerationRequest req;
-  req.prompt = "a person walks to the left";
-  req.seconds = 2.4;
-  req.sampling.steps = 10;
-  req.sampling.seed = 2;
-  const torch::Tensor tokens = generator->generate(req).tokens;
-  EXPECT_TRUE(torch::equal(tokens, MotionGenerator::load(s.model.string())->generate(req).tokens))
-      << "a reloaded model generates the same tokens";
 
   manifest["config"]["sentence_condition"]["layers"] = 0;
   std::ofstream(s.model / kDiffusionManifest) << manifest.dump();
@@ -124,6 +131,50 @@ TEST_F(TrainSentenceDiffusion, LayersOverTheEncoderFeaturesTrainAndTravelWithThe
   TrainDiffusionOptions plain = s.options(5);
   plain.sentence_layers = 1;
   EXPECT_NE(error_of([&] { train_diffusion(plain); }).find("--sentence-layers goes with --text-encoder"),
+            std::string::npos);
+}
+
+// A lexicon holds the word pieces of at least --min-word-count distinct training captions, learns offsets for them
+// with the rest of the model and travels with it; it needs the encoder whose pieces it names.
+TEST_F(TrainSentenceDiffusion, LexiconLearnsOffsetsForTheTrainingCaptionsPieces) {
+  const auto encoder = SentenceEncoder::load(kEncoder.string());
+  const std::vector<int64_t> shared = caption_lexicon(
+      *encoder, {"a person walks", "a person runs", "a person walks", "a person walks"}, 2);
+  std::vector<int64_t> expected = encoder->token_ids("a person");
+  expected = {expected.begin() + 1, expected.end() - 1};
+  std::sort(expected.begin(), expected.end());
+  EXPECT_EQ(shared, expected) << "'walks' is in one distinct caption, however often it repeats";
+
+  TinySetup s;
+  auto o = sentence_options(s, 40);
+  o.sentence_lexicon = true;
+  o.word_dropout = 0.2;
+  nlohmann::json manifest = train_and_reload(o);
+  const nlohmann::json& lexicon = manifest["config"]["sentence_condition"]["lexicon"];
+  EXPECT_DOUBLE_EQ(lexicon["dropout"].get<double>(), 0.2);
+  const std::vector<int64_t> pieces = lexicon["pieces"].get<std::vector<int64_t>>();
+  auto holds = [&](const std::string& word) {
+    return std::binary_search(pieces.begin(), pieces.end(), encoder->token_ids(word).at(1));
+  };
+  EXPECT_TRUE(holds("walks") && holds("jumps") && holds("person")) << "the training captions' pieces";
+  EXPECT_FALSE(holds("left")) << "no training caption says left";
+  Vocabulary vocabulary;
+  nlohmann::json read_manifest;
+  const MotionDiffusion trained = load_diffusion(s.model.string(), vocabulary, read_manifest);
+  const torch::Tensor offsets = model_file::module_tensors(*trained).at("sentence_condition.lexicon.weight");
+  EXPECT_EQ(offsets.size(0), int64_t(pieces.size()) + 1);
+  EXPECT_GT(offsets.abs().sum().item<double>(), 0.0) << "offsets learnt from zero";
+  EXPECT_EQ(offsets[0].abs().sum().item<double>(), 0.0) << "the row of pieces outside the lexicon stays zero";
+
+  nlohmann::json& stored = manifest["config"]["sentence_condition"]["lexicon"]["pieces"];
+  stored[stored.size() - 1] = encoder->config().vocab_size;  // as many pieces, the last beyond the vocabulary
+  std::ofstream(s.model / kDiffusionManifest) << manifest.dump();
+  const std::string error = error_of([&] { MotionGenerator::load(s.model.string()); });
+  EXPECT_NE(error.find("its lexicon names word piece 30522"), std::string::npos) << error;
+
+  TrainDiffusionOptions plain = s.options(5);
+  plain.sentence_lexicon = true;
+  EXPECT_NE(error_of([&] { train_diffusion(plain); }).find("--sentence-lexicon goes with --text-encoder"),
             std::string::npos);
 }
 
