@@ -4,6 +4,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <stdexcept>
+#include <unordered_set>
 
 #include "models/model_file.h"
 
@@ -150,10 +151,10 @@ int64_t CaptionFeatureTable::find(const std::string& text) const {
 
 std::vector<int64_t> caption_lexicon(const SentenceEncoder& encoder, const std::vector<std::string>& captions,
                                      int64_t min_captions) {
-  std::unordered_map<std::string, bool> seen;
+  std::unordered_set<std::string> seen;
   std::unordered_map<int64_t, int64_t> captions_with;
   for (const std::string& caption : captions) {
-    if (!seen.emplace(caption, true).second) continue;
+    if (!seen.insert(caption).second) continue;
     std::vector<int64_t> ids = encoder.token_ids(caption);
     if (ids.size() < 2) continue;
     std::sort(ids.begin() + 1, ids.end() - 1);
